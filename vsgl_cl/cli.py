@@ -1,0 +1,119 @@
+"""Command line: `vsgl-cl render`, `vsgl-cl devices`.
+
+Bad input exits 2 with one line `error: ...` on stderr and writes no file."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from .scene import DIFFUSE_METHODS, GLOSSY_METHODS, SAMPLING_MODES, SceneError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):   # one line, no usage dump, exit 2
+        raise _UsageError(message)
+
+
+class _UsageError(Exception):
+    pass
+
+
+def _positive(v):
+    try:
+        n = int(v)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {v!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {v!r}")
+    return n
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .renderer import IMPLEMENTED_METHODS
+
+    p = _Parser(prog="vsgl-cl", description="Virtual Spherical Gaussian Lights on OpenCL.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    r = sub.add_parser("render", help="render a scene to EXR (and a PNG preview)",
+                       description="Render a scene file. The EXR holds the image as R,G,B and one "
+                                   "layer per AOV (direct.R, indirect.R, ...).")
+    r.add_argument("scene", help="scene JSON file (see scenes/)")
+    r.add_argument("-o", "--output", default=None, help="output .exr or .png (default: SCENE_NAME.exr)")
+    r.add_argument("--method", choices=IMPLEMENTED_METHODS, default=None, help="rendering method (default: direct)")
+    r.add_argument("--device", default=None, help="OpenCL device: 'P:D' from `vsgl-cl devices`, 'cpu', 'gpu' "
+                                                  "or a name substring (default: PYOPENCL_CTX, else the fastest CPU)")
+    r.add_argument("--png", action="store_true", help="also write a tone-mapped PNG preview beside the EXR")
+    r.add_argument("--vsgls", type=_positive, default=None, help="VSGL count (vsgl_count)")
+    r.add_argument("--rsm", type=_positive, default=None, help="RSM resolution per face (power of two)")
+    r.add_argument("--sampling", choices=SAMPLING_MODES, default=None, help="VSGL sampling mode")
+    r.add_argument("--diffuse", choices=DIFFUSE_METHODS, default=None, help="SG diffuse method")
+    r.add_argument("--glossy", choices=GLOSSY_METHODS, default=None, help="SG glossy method")
+    r.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel")
+    r.add_argument("--seed", type=int, default=None, help="random seed")
+    r.add_argument("--fast-math", action="store_true", default=None, help="build with -cl-fast-relaxed-math")
+    r.add_argument("--effects", choices=("auto", "all"), default=None, help="specialise kernels to the scene (auto) or not")
+    r.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    sub.add_parser("devices", help="list OpenCL devices", description="List OpenCL devices and their specs.")
+    return p
+
+
+def _render(a) -> int:
+    from .renderer import Renderer
+    from .scene import load_scene
+
+    scene = load_scene(a.scene)
+    out = a.output or f"{scene.name}.exr"
+    ext = os.path.splitext(out)[1].lower()
+    if ext not in (".exr", ".png"):
+        raise ValueError(f"--output: must end in .exr or .png, got {out!r}")
+    if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
+        raise ValueError(f"--output: folder {os.path.dirname(os.path.abspath(out))!r} does not exist")
+    opts = {"rsm_resolution": a.rsm, "vsgl_count": a.vsgls, "vsgl_sampling": a.sampling,
+            "diffuse_method": a.diffuse, "glossy_method": a.glossy, "reference_spp": a.spp,
+            "seed": a.seed, "fast_math": a.fast_math, "effects": a.effects}
+    opts = {k: v for k, v in opts.items() if v is not None}
+    with Renderer(scene, device=a.device, **opts) as r:
+        frame = r.render(a.method)
+    frame.save(out, png=a.png)
+    if not a.quiet:
+        dev = frame.device
+        print(f"{scene.name}: {frame.method} on {dev['name']} ({dev['platform_version']})")
+        print(frame.effects.summary())
+        print("timings (ms): " + ", ".join(f"{k} {v:.2f}" for k, v in frame.timings.items()))
+        print(f"wrote {out}" + (f" and {os.path.splitext(out)[0]}.png" if a.png and ext == ".exr" else ""))
+    return 0
+
+
+def _devices(a) -> int:
+    from .device import choose_device, devices
+
+    rows = devices()
+    default = choose_device()
+    for spec, plat, name, ver in rows:
+        mark = "*" if name == default.name.strip() and ver == default.platform.version.strip() else " "
+        print(f"{mark} {spec:6s} {name}  [{plat}, {ver}]")
+    print("* = default (set PYOPENCL_CTX or pass --device SPEC to choose another)")
+    return 0
+
+
+def main(argv=None) -> int:
+    from .device import DeviceError
+
+    parser = build_parser()
+    try:
+        a = parser.parse_args(argv)
+        return {"render": _render, "devices": _devices}[a.command](a)
+    except (_UsageError, SceneError, ValueError, DeviceError) as e:
+        msg = str(e).strip().splitlines()
+        print(f"error: {msg[0] if msg else type(e).__name__}", file=sys.stderr)
+        if isinstance(e, DeviceError) and len(msg) > 1:
+            pass   # the build log stays available through the API (DeviceError.build_log)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,211 @@
+"""OpenCL runtime: device choice, program builds with -D defines, profiled kernel launches.
+
+Device choice (`choose_device`): an explicit spec, else `PYOPENCL_CTX` if set, else the fastest
+CPU device present, preferring the newest PoCL (PLATFORM_NOTES.md: the pip PoCL 3.0-rc2 runs the
+`fma()`/`mad()` built-ins about 10x slower than Debian's PoCL 3.1).
+"""
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from importlib import resources
+
+import numpy as np
+
+try:
+    import pyopencl as cl
+except ImportError as e:  # pragma: no cover - pyopencl is a hard dependency
+    raise ImportError("vsgl_cl needs pyopencl: pip install pyopencl pocl-binary-distribution") from e
+
+
+class DeviceError(RuntimeError):
+    """An OpenCL problem (no platform, build failure, out of memory) and what to do about it."""
+
+    def __init__(self, message: str, build_log: str | None = None):
+        super().__init__(message)
+        self.build_log = build_log
+
+
+def kernel_dir() -> str:
+    """The folder holding the .cl/.h sources: the package's `cl_kernels` (wheel, editable or checkout)."""
+    try:
+        d = resources.files("vsgl_cl.cl_kernels")
+        path = os.fspath(d)
+        if os.path.isfile(os.path.join(path, "common.h")):
+            return path
+    except (ModuleNotFoundError, TypeError):
+        pass
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "cl_kernels")
+    if os.path.isfile(os.path.join(here, "common.h")):
+        return here
+    raise DeviceError("cannot find the OpenCL kernel sources (cl_kernels/); reinstall vsgl-cl")
+
+
+def _platforms():
+    try:
+        return cl.get_platforms()
+    except cl.Error as e:
+        raise DeviceError(
+            "no OpenCL platform found: install one, e.g. `pip install pocl-binary-distribution` "
+            f"(CPU) or your GPU vendor's OpenCL driver ({e})") from None
+
+
+def devices() -> list[tuple[str, str, str, str]]:
+    """All OpenCL devices as (spec, platform, name, version); spec is "platform:device"."""
+    out = []
+    for pi, p in enumerate(_platforms()):
+        try:
+            devs = p.get_devices()
+        except cl.Error:
+            continue
+        for di, d in enumerate(devs):
+            out.append((f"{pi}:{di}", p.name.strip(), d.name.strip(), p.version.strip()))
+    return out
+
+
+def _pocl_version(platform) -> tuple:
+    m = re.search(r"PoCL (\d+)\.(\d+)(?:-rc(\d+))?", platform.version)
+    if not m:
+        return (0, 0, 0)
+    rc = int(m.group(3)) if m.group(3) else 999   # a release beats its release candidates
+    return (int(m.group(1)), int(m.group(2)), rc)
+
+
+def _score(platform, device) -> tuple:
+    """Higher is faster for our kernels: CPU first (the default), newest PoCL, more cores."""
+    is_cpu = bool(device.type & cl.device_type.CPU)
+    return (is_cpu, _pocl_version(platform), device.max_compute_units)
+
+
+def choose_device(spec: str | None = None):
+    """Pick a device: `spec` ("P", "P:D", "cpu", "gpu" or a name substring), else PYOPENCL_CTX,
+    else the fastest CPU device. Raises DeviceError with the list of devices if nothing matches."""
+    plats = _platforms()
+    pairs = []
+    for pi, p in enumerate(plats):
+        try:
+            pairs += [(pi, di, p, d) for di, d in enumerate(p.get_devices())]
+        except cl.Error:
+            continue
+    if not pairs:
+        raise DeviceError("no OpenCL device found: install pocl-binary-distribution or a GPU driver")
+    if spec is None:
+        spec = os.environ.get("PYOPENCL_CTX") or None
+    if spec is None:
+        return max(pairs, key=lambda t: _score(t[2], t[3]))[3]
+    spec = str(spec).strip()
+    listing = "; ".join(f"{pi}:{di} {d.name.strip()} ({p.version.strip()})" for pi, di, p, d in pairs)
+    m = re.fullmatch(r"(\d+)(?::(\d*))?", spec)
+    if m:
+        pi, di = int(m.group(1)), int(m.group(2) or 0)
+        for a, b, _, d in pairs:
+            if a == pi and b == di:
+                return d
+        raise DeviceError(f"device: no OpenCL device {spec!r} (available: {listing})")
+    kinds = {"cpu": cl.device_type.CPU, "gpu": cl.device_type.GPU}
+    if spec.lower() in kinds:
+        cand = [t for t in pairs if t[3].type & kinds[spec.lower()]]
+    else:
+        s = spec.lower()
+        cand = [t for t in pairs if s in t[3].name.lower() or s in t[2].name.lower() or s in t[2].version.lower()]
+    if not cand:
+        raise DeviceError(f"device: nothing matches {spec!r} (available: {listing})")
+    return max(cand, key=lambda t: _score(t[2], t[3]))[3]
+
+
+def describe(device) -> dict:
+    """The device description that benchmarks and frames record."""
+    p = device.platform
+    return {"name": device.name.strip(), "platform": p.name.strip(), "platform_version": p.version.strip(),
+            "driver_version": device.driver_version.strip(), "device_version": device.version.strip(),
+            "compute_units": device.max_compute_units, "max_clock_mhz": device.max_clock_frequency,
+            "type": cl.device_type.to_string(device.type)}
+
+
+class Runtime:
+    """A context, a profiling queue and a cache of built programs for one device."""
+
+    def __init__(self, device=None, fast_math: bool = False):
+        if device is None or isinstance(device, str):
+            device = choose_device(device)
+        self.device = device
+        try:
+            self.context = cl.Context([device])
+            self.queue = cl.CommandQueue(self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
+        except cl.Error as e:
+            raise DeviceError(f"cannot open OpenCL device {device.name.strip()!r}: {e}") from None
+        self.fast_math = fast_math
+        self._programs = {}
+        self.events = []   # (stage, event) since the last collect_timings()
+
+    def program(self, name: str, defines: dict | None = None):
+        """Build (once) cl_kernels/<name>.cl with -D defines and -I cl_kernels."""
+        defines = dict(defines or {})
+        key = (name, tuple(sorted(defines.items())))
+        if key in self._programs:
+            return self._programs[key]
+        kdir = kernel_dir()
+        with open(os.path.join(kdir, f"{name}.cl"), "r", encoding="utf-8") as fh:
+            src = fh.read()
+        opts = ["-cl-std=CL1.2", f"-I{kdir}"]
+        opts += [f"-D{k}={v}" for k, v in sorted(defines.items())]
+        if self.fast_math:
+            opts.append("-cl-fast-relaxed-math")
+        prog = cl.Program(self.context, src)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", cl.CompilerWarning)
+            try:
+                prog.build(options=opts)
+            except cl.RuntimeError as e:
+                log = _build_log(prog, self.device) or str(e)
+                raise DeviceError(f"building cl_kernels/{name}.cl failed on {self.device.name.strip()}:\n{log}",
+                                  build_log=log) from None
+        self._programs[key] = prog
+        return prog
+
+    def run(self, stage: str, kernel, global_size, local_size, *args):
+        """Enqueue `kernel` and remember its event under `stage` for the frame's timings."""
+        try:
+            ev = kernel(self.queue, global_size, local_size, *args)
+        except cl.MemoryError as e:
+            raise DeviceError(f"{stage}: out of device memory ({e}); lower the resolution or "
+                              "rsm_resolution") from None
+        self.events.append((stage, ev))
+        return ev
+
+    def buffer(self, array: np.ndarray | None = None, nbytes: int | None = None, write: bool = False):
+        """A device buffer copied from `array` (read-only) or an uninitialised one of `nbytes`."""
+        mf = cl.mem_flags
+        try:
+            if array is not None:
+                a = np.ascontiguousarray(array)
+                flags = (mf.READ_WRITE if write else mf.READ_ONLY) | mf.COPY_HOST_PTR
+                return cl.Buffer(self.context, flags, hostbuf=a if a.nbytes else np.zeros(4, np.uint8))
+            return cl.Buffer(self.context, mf.READ_WRITE, max(int(nbytes), 4))
+        except (cl.MemoryError, cl.LogicError) as e:
+            size = array.nbytes if array is not None else nbytes
+            raise DeviceError(f"cannot allocate {size} bytes on {self.device.name.strip()} ({e}); "
+                              "lower the resolution or rsm_resolution") from None
+
+    def read(self, buf, shape, dtype=np.float32) -> np.ndarray:
+        out = np.empty(shape, dtype)
+        cl.enqueue_copy(self.queue, out, buf)
+        return out
+
+    def collect_timings(self) -> dict:
+        """Wait for the queue and return {stage: ms} summed over this frame's events."""
+        self.queue.finish()
+        t = {}
+        for stage, ev in self.events:
+            ms = (ev.profile.end - ev.profile.start) * 1e-6
+            t[stage] = t.get(stage, 0.0) + ms
+        self.events = []
+        return t
+
+
+def _build_log(prog, device) -> str:
+    try:
+        return prog.get_build_info(device, cl.program_build_info.LOG).strip()
+    except cl.Error:
+        return ""

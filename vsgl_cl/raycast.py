@@ -1,0 +1,310 @@
+"""Embree ray casting (embreex): camera G-buffer, reflective shadow maps, shadow rays.
+
+All arrays are float32 at the boundary. Images are (H, W, ...) with row 0 at the top; RSMs are
+(N, N, ...) with row 0 at the top of the light's image plane. Rays are traced on two threads
+(embreex releases the GIL; PLATFORM_NOTES.md).
+"""
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+from .scene import DirectionalLight, PointLight, Scene, SpotLight
+
+THREADS = max(1, min(2, os.cpu_count() or 1))
+_CHUNK = 1 << 16   # rays per embreex call: bounds temporary memory, keeps both threads busy
+
+
+@dataclass(frozen=True)
+class GBuffer:
+    """What the camera sees. Missed pixels have material -1, zero normal and finite position."""
+    position: np.ndarray   # (H, W, 3) world space
+    normal: np.ndarray     # (H, W, 3) unit shading normal, flipped toward the viewer
+    geo_normal: np.ndarray  # (H, W, 3) unit geometric normal, same side as `normal`
+    material: np.ndarray   # (H, W) int32, -1 where the ray missed
+    view_dir: np.ndarray   # (H, W, 3) unit, from the surface toward the camera
+
+
+@dataclass(frozen=True)
+class RSM:
+    """Reflective shadow map of one light face (VSGL_MATH.md §2). Arrays are (N, N, ...) float32.
+
+    Texels that see nothing have zero flux, the light's position (or the ray origin for a
+    directional light) as position, and -ray direction as normal, so every value is finite."""
+    light: int              # index into scene.lights
+    face: int               # 0 for spot/directional, 0..5 (+x, -x, +y, -y, +z, -z) for point lights
+    projection: str         # "perspective" | "cube" | "orthographic"
+    position: np.ndarray    # (N, N, 3) y_p
+    normal: np.ndarray      # (N, N, 3) n_p, unit, facing the light
+    to_light: np.ndarray    # (N, N, 3) omega_l,p, unit, from y_p toward the light
+    flux: np.ndarray        # (N, N, 3) Phi_p, W arriving at the texel (§2.2)
+    flux_diffuse: np.ndarray   # (N, N, 3) W reflected diffusely, rho_d * Phi_p (§2.3)
+    flux_specular: np.ndarray  # (N, N, 3) W reflected specularly, k_s * Phi_p (§2.3, F = 1)
+    roughness: np.ndarray   # (N, N) perceptual roughness of the texel's material
+    material: np.ndarray    # (N, N) int32, -1 where the ray missed
+    footprint: np.ndarray   # (N, N) world area A_p of the texel on the surface (§2.2), 0 if empty
+    origin: np.ndarray      # (3,) float64 local origin for moments (§3.5): the light / map centre
+
+    @property
+    def resolution(self) -> int:
+        return self.position.shape[0]
+
+
+class Tracer:
+    """One Embree scene for the whole scene; build it once, trace many times."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.triangles = scene.triangles
+        self._embree = rtcore_scene.EmbreeScene()
+        TriangleMesh(self._embree, np.ascontiguousarray(scene.triangles, np.float32))
+        lo, hi = scene.bounds
+        self.diameter = float(np.linalg.norm(hi - lo))
+        self.magnitude = float(np.max(np.abs(scene.bounds)))
+        self._pool = ThreadPoolExecutor(THREADS) if THREADS > 1 else None
+        self.rays_traced = 0
+
+    # Offset of shadow-ray origins and ends: embreex has no tnear. Relative to the scene size, plus
+    # a few float32 ulps of the coordinates so scenes far from the origin do not self-shadow.
+    @property
+    def epsilon(self) -> float:
+        return 1e-4 * self.diameter + 4e-6 * self.magnitude
+
+    def _map(self, fn, n):
+        spans = [(a, min(a + _CHUNK, n)) for a in range(0, n, _CHUNK)]
+        self.rays_traced += n
+        if self._pool is None or len(spans) == 1:
+            return [fn(a, b) for a, b in spans]
+        return list(self._pool.map(lambda s: fn(*s), spans))
+
+    def intersect(self, origins: np.ndarray, dirs: np.ndarray):
+        """Closest hits of (n, 3) rays -> (tfar, prim, u, v); prim is -1 for a miss."""
+        o = np.ascontiguousarray(origins, np.float32).reshape(-1, 3)
+        d = np.ascontiguousarray(dirs, np.float32).reshape(-1, 3)
+        n = len(o)
+        t = np.empty(n, np.float32)
+        prim = np.empty(n, np.int32)
+        u = np.empty(n, np.float32)
+        v = np.empty(n, np.float32)
+
+        def run(a, b):
+            r = self._embree.run(o[a:b], d[a:b], output=1)
+            t[a:b], prim[a:b], u[a:b], v[a:b] = r["tfar"], r["primID"], r["u"], r["v"]
+
+        self._map(run, n)
+        return t, prim, u, v
+
+    def visible(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
+        """(n,) bool: True where nothing is hit within (0, tfar) along each ray."""
+        o = np.ascontiguousarray(origins, np.float32).reshape(-1, 3)
+        d = np.ascontiguousarray(dirs, np.float32).reshape(-1, 3)
+        far = np.ascontiguousarray(tfar, np.float32).reshape(-1).copy()  # embreex overwrites it
+        out = np.empty(len(o), bool)
+
+        def run(a, b):
+            out[a:b] = self._embree.run(o[a:b], d[a:b], dists=far[a:b], query="OCCLUDED") == -1
+
+        self._map(run, len(o))
+        return out
+
+    def surface(self, origins, dirs):
+        """Trace rays and return the surface they hit, normals flipped toward the ray origin.
+
+        -> (hit (n,) bool, position, shading normal, geometric normal (n,3) float64, material (n,))."""
+        t, prim, u, v = self.intersect(origins, dirs)
+        hit = prim >= 0
+        p = np.where(hit, prim, 0)
+        w = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float64)[:, :, None]
+        tri = self.triangles[p].astype(np.float64)
+        pos = np.sum(w * tri, axis=1)
+        ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+        ns = np.sum(w * self.scene.normals[p].astype(np.float64), axis=1)
+        ns /= np.maximum(np.linalg.norm(ns, axis=1, keepdims=True), 1e-300)
+        # Shading normal on the geometric side first, then both toward the ray origin (two-sided).
+        ns *= np.where(np.sum(ns * ng, axis=1) < 0, -1.0, 1.0)[:, None]
+        side = np.where(np.sum(ng * np.asarray(dirs, np.float64), axis=1) > 0, -1.0, 1.0)[:, None]
+        ng *= side
+        ns *= side
+        mat = np.where(hit, self.scene.tri_material[p], -1).astype(np.int32)
+        return hit, pos, ns, ng, mat
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+def onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal basis (t, b) around unit n, continuous except at n_z = -1 (Duff et al. 2017)."""
+    s = math.copysign(1.0, n[2])
+    a = -1.0 / (s + n[2])
+    b = n[0] * n[1] * a
+    t = np.array([1.0 + s * n[0] * n[0] * a, s * b, -s * n[0]])
+    bb = np.array([b, s + n[1] * n[1] * a, -n[1]])
+    return t, bb
+
+
+# --------------------------------------------------------------------------- camera
+def camera_rays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """Primary rays through pixel centres -> origins, unit directions (H*W, 3) float64."""
+    cam = scene.camera
+    w, h = cam.width, cam.height
+    th = math.tan(math.radians(cam.fov_y_deg) / 2)
+    tw = th * w / h
+    x = ((np.arange(w) + 0.5) / w * 2 - 1) * tw
+    y = (1 - (np.arange(h) + 0.5) / h * 2) * th
+    xx, yy = np.meshgrid(x, y)
+    d = cam.forward + xx[..., None] * cam.right + yy[..., None] * cam.up
+    d = (d / np.linalg.norm(d, axis=-1, keepdims=True)).reshape(-1, 3)
+    return np.broadcast_to(cam.position, d.shape), d
+
+
+def render_gbuffer(scene: Scene, tracer: Tracer) -> GBuffer:
+    o, d = camera_rays(scene)
+    hit, pos, ns, ng, mat = tracer.surface(o, d)
+    h, w = scene.camera.height, scene.camera.width
+    pos = np.where(hit[:, None], pos, 0.0)
+    ns = np.where(hit[:, None], ns, 0.0)
+    ng = np.where(hit[:, None], ng, 0.0)
+    f = lambda a: np.ascontiguousarray(a.reshape(h, w, -1).astype(np.float32))
+    return GBuffer(f(pos), f(ns), f(ng), mat.reshape(h, w), f(-d))
+
+
+# --------------------------------------------------------------------------- RSMs
+CUBE_FACES = (  # (axis, right, up) of the six 90-degree faces
+    ((1, 0, 0), (0, 0, -1), (0, 1, 0)), ((-1, 0, 0), (0, 0, 1), (0, 1, 0)),
+    ((0, 1, 0), (1, 0, 0), (0, 0, -1)), ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+    ((0, 0, 1), (1, 0, 0), (0, 1, 0)), ((0, 0, -1), (-1, 0, 0), (0, 1, 0)),
+)
+
+
+def _rect_solid_angle(u0, u1, v0, v1):
+    """Exact solid angle of [u0,u1]x[v0,v1] on the plane at unit distance (VSGL_MATH.md §2.2:
+    the integral of (1+u^2+v^2)^(-3/2) du dv, whose antiderivative is atan(uv/sqrt(1+u^2+v^2)))."""
+    F = lambda u, v: np.arctan(u * v / np.sqrt(1 + u * u + v * v))
+    return F(u1, v1) - F(u0, v1) - F(u1, v0) + F(u0, v0)
+
+
+def _perspective_texels(axis, right, up, tan_half, n):
+    """Unit directions (N*N,3) through texel centres and their exact solid angles (N*N,)."""
+    edges = np.linspace(-tan_half, tan_half, n + 1)
+    c = 0.5 * (edges[1:] + edges[:-1])
+    uu, vv = np.meshgrid(c, c[::-1])   # row 0 at the top (largest v)
+    d = axis + uu[..., None] * right + vv[..., None] * up
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    u0, v1 = np.meshgrid(edges[:-1], edges[::-1][:-1])
+    u1, v0 = np.meshgrid(edges[1:], edges[::-1][1:])
+    return d.reshape(-1, 3), _rect_solid_angle(u0, u1, v0, v1).reshape(-1)
+
+
+def spot_falloff(cos_theta, cutoff_deg, beam_deg):
+    """Linear-in-angle falloff (SCENE_FORMAT.md): 1 inside the beam, 0 outside the cutoff."""
+    theta = np.degrees(np.arccos(np.clip(cos_theta, -1.0, 1.0)))
+    if cutoff_deg > beam_deg:
+        return np.clip((cutoff_deg - theta) / (cutoff_deg - beam_deg), 0.0, 1.0)
+    return (theta <= cutoff_deg).astype(np.float64)
+
+
+def render_rsms(scene: Scene, resolution: int, tracer: Tracer) -> list[RSM]:
+    """Every light's RSM faces: one per spot or directional light, six per point light."""
+    out = []
+    for i, light in enumerate(scene.lights):
+        if isinstance(light, SpotLight):
+            t, b = onb(light.direction)
+            d, dw = _perspective_texels(light.direction, t, b, math.tan(math.radians(light.cutoff_deg)), resolution)
+            inten = light.intensity * spot_falloff(d @ light.direction, light.cutoff_deg, light.beam_deg)[:, None]
+            out.append(_trace_rsm(scene, tracer, i, 0, "perspective", np.broadcast_to(light.position, d.shape),
+                                  d, inten * dw[:, None], dw, light.position))
+        elif isinstance(light, PointLight):
+            for f, (a, r, u) in enumerate(CUBE_FACES):
+                d, dw = _perspective_texels(np.array(a, float), np.array(r, float), np.array(u, float), 1.0, resolution)
+                out.append(_trace_rsm(scene, tracer, i, f, "cube", np.broadcast_to(light.position, d.shape),
+                                      d, light.intensity * dw[:, None], dw, light.position))
+        elif isinstance(light, DirectionalLight):
+            out.append(_directional_rsm(scene, tracer, i, light, resolution))
+    return out
+
+
+def directional_frame(scene: Scene, light: DirectionalLight):
+    """Orthographic frame fitted to the scene bounds -> (centre, t, b, half_w, half_h, depth)."""
+    t, b = onb(light.direction)
+    lo, hi = scene.bounds
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    centre = 0.5 * (lo + hi)
+    rel = corners - centre
+    pad = 1.0 + 1e-4   # so rays along the bounds still hit the outermost surfaces
+    half_w = max(np.max(np.abs(rel @ t)), 1e-6) * pad
+    half_h = max(np.max(np.abs(rel @ b)), 1e-6) * pad
+    depth = np.max(np.abs(rel @ light.direction)) * 1.01 + 1e-3 * np.linalg.norm(hi - lo)
+    return centre, t, b, half_w, half_h, depth
+
+
+def _directional_rsm(scene, tracer, i, light, n):
+    centre, t, b, hw, hh, depth = directional_frame(scene, light)
+    c = (np.arange(n) + 0.5) / n * 2 - 1
+    uu, vv = np.meshgrid(c * hw, -c * hh)
+    o = (centre - depth * light.direction + uu[..., None] * t + vv[..., None] * b).reshape(-1, 3)
+    d = np.broadcast_to(light.direction, o.shape)
+    area = (2 * hw / n) * (2 * hh / n)
+    flux = np.broadcast_to(light.irradiance * area, o.shape)   # Phi_p = E (W/N)(H/N), §2.2
+    return _trace_rsm(scene, tracer, i, 0, "orthographic", o, d, flux, np.full(len(o), area), centre)
+
+
+def _trace_rsm(scene, tracer, light, face, projection, o, d, flux, measure, origin) -> RSM:
+    """Trace one face. `measure` is the texel's solid angle (perspective) or area (orthographic)."""
+    n = int(round(math.sqrt(len(d))))
+    hit, pos, ns, ng, mat = tracer.surface(o, d)
+    m = scene.material_arrays()
+    mi = np.where(hit, mat, 0)
+    phi = np.where(hit[:, None], flux, 0.0)
+    to_light = -np.asarray(d, np.float64)
+    if projection == "orthographic":
+        foot = measure / np.maximum(np.abs(np.sum(ng * to_light, axis=1)), 1e-6)
+    else:
+        dist2 = np.sum((pos - o) ** 2, axis=1)
+        foot = measure * dist2 / np.maximum(np.abs(np.sum(ng * to_light, axis=1)), 1e-6)
+    pos = np.where(hit[:, None], pos, o)   # empty texels: finite, at the ray origin (§2.1)
+    ns = np.where(hit[:, None], ns, to_light)
+    f3 = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(n, n, 3).astype(np.float32))
+    f1 = lambda a: np.ascontiguousarray(np.asarray(a).reshape(n, n).astype(np.float32))
+    return RSM(light=light, face=face, projection=projection, position=f3(pos), normal=f3(ns),
+               to_light=f3(to_light), flux=f3(phi), flux_diffuse=f3(phi * m["diffuse"][mi]),
+               flux_specular=f3(phi * m["specular"][mi]), roughness=f1(np.where(hit, m["roughness"][mi], 0)),
+               material=mat.reshape(n, n), footprint=f1(np.where(hit, foot, 0)),
+               origin=np.asarray(origin, np.float64))
+
+
+# --------------------------------------------------------------------------- shadow rays
+def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
+    """(L, H, W) float32: 1 where light l is unoccluded from the G-buffer point, else 0.
+
+    Origins are offset along the geometric normal toward the light's side; the ray ends short of
+    the light by the same offset (embreex has no tnear)."""
+    h, w = gbuf.material.shape
+    valid = gbuf.material.reshape(-1) >= 0
+    p = gbuf.position.reshape(-1, 3)[valid].astype(np.float64)
+    ng = gbuf.geo_normal.reshape(-1, 3)[valid].astype(np.float64)
+    eps = tracer.epsilon
+    out = np.zeros((len(scene.lights), h * w), np.float32)
+    for i, light in enumerate(scene.lights):
+        if isinstance(light, DirectionalLight):
+            wl = np.broadcast_to(-light.direction, p.shape)
+            far = np.full(len(p), 1e30)
+        else:
+            wl = light.position - p
+            far = np.linalg.norm(wl, axis=1)
+            wl = wl / np.maximum(far, 1e-30)[:, None]
+        side = np.where(np.sum(ng * wl, axis=1) >= 0, 1.0, -1.0)[:, None]
+        o = p + side * ng * eps
+        if not isinstance(light, DirectionalLight):
+            far = np.linalg.norm(light.position - o, axis=1) - eps
+        vis = tracer.visible(o, wl, np.maximum(far, 0.0))
+        out[i, valid] = vis
+    return out.reshape(len(scene.lights), h, w)

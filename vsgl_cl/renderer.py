@@ -1,0 +1,96 @@
+"""Renderer: owns the state that persists between frames (device runtime, compiled programs,
+device buffers, the Embree scene) and runs the pipeline stages in one direction."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import direct, raycast
+from .device import Runtime, describe
+from .effects import analyze
+from .frame import Frame
+from .scene import DEFAULT_OPTIONS, METHODS, Scene, load_scene, validate_options
+
+IMPLEMENTED_METHODS = ("direct",)
+
+
+class Renderer:
+    """Render a scene repeatedly on one OpenCL device.
+
+    Options (each may also come from the scene's `render` block; see SCENE_FORMAT.md):
+    method, rsm_resolution, vsgl_count, vsgl_sampling, diffuse_method, glossy_method, vpl_count,
+    reference_spp, seed, fast_math, effects. Invalid options raise ValueError naming the option."""
+
+    def __init__(self, scene, device=None, **options):
+        self.scene: Scene = load_scene(scene)
+        opts = validate_options(options, "", error=ValueError)
+        self.options = {**DEFAULT_OPTIONS, **self.scene.render, **opts}
+        self.runtime = Runtime(device, fast_math=self.options["fast_math"])
+        self.tracer = raycast.Tracer(self.scene)
+        self.effects = analyze(self.scene, self.options["effects"])
+        self._materials = self.runtime.buffer(direct.pack_materials(self.scene))
+
+    @property
+    def device(self) -> dict:
+        return describe(self.runtime.device)
+
+    def render(self, method: str | None = None, frame: int | None = None, **overrides) -> Frame:
+        """Render one frame. `frame` selects an animation frame (the scene's `animation` block)."""
+        opts = dict(self.options)
+        opts.update(validate_options(overrides, "", error=ValueError))
+        if method is not None:
+            opts.update(validate_options({"method": method}, "", error=ValueError))
+        method = opts["method"]
+        if method not in IMPLEMENTED_METHODS:
+            raise ValueError(f"method: {method!r} is not implemented yet (available: {', '.join(IMPLEMENTED_METHODS)})")
+        scene = self.scene if frame is None else self.scene.animated(frame)
+        rt, timings = self.runtime, {}
+        t0 = time.perf_counter()
+        gbuf = raycast.render_gbuffer(scene, self.tracer)
+        timings["embree_gbuffer"] = (time.perf_counter() - t0) * 1e3
+        t1 = time.perf_counter()
+        vis = raycast.light_visibility(scene, self.tracer, gbuf)
+        timings["embree_shadow"] = (time.perf_counter() - t1) * 1e3
+        h, w = gbuf.material.shape
+        gb = self._upload_gbuffer(gbuf)
+        lights = rt.buffer(direct.pack_lights(scene))
+        out = direct.render_direct(rt, gb, lights, self._materials, len(scene.lights), vis)
+        img_direct = rt.read(out, (h, w, 3))
+        timings.update(rt.collect_timings())
+        timings["total"] = (time.perf_counter() - t0) * 1e3
+        zero = np.zeros_like(img_direct)
+        aovs = {"direct": img_direct, "indirect": zero, "indirect_diffuse": zero, "indirect_glossy": zero}
+        ran = ("embree_gbuffer", "embree_shadow", "direct")
+        eff = _with_run(self.effects, ran, ("indirect: method 'direct' renders direct light only",))
+        return Frame(image=img_direct.copy(), aovs=aovs, timings=timings, effects=eff, method=method,
+                     options=opts, device=self.device)
+
+    def _upload_gbuffer(self, gbuf) -> dict:
+        rt = self.runtime
+        return {"npix": int(gbuf.material.size), "position": rt.buffer(gbuf.position),
+                "normal": rt.buffer(gbuf.normal), "view": rt.buffer(gbuf.view_dir),
+                "material": rt.buffer(np.ascontiguousarray(gbuf.material, np.int32))}
+
+    def close(self):
+        self.tracer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _with_run(effects, ran, skipped):
+    from dataclasses import replace
+    return replace(effects, ran=tuple(ran), skipped=tuple(effects.skipped) + tuple(skipped))
+
+
+def render(scene, method: str | None = None, device=None, **options) -> Frame:
+    """One-shot convenience: Renderer(scene, device, **options).render(method)."""
+    with Renderer(scene, device=device, **options) as r:
+        return r.render(method)
+
+
+__all__ = ["Renderer", "render", "METHODS", "IMPLEMENTED_METHODS"]
