@@ -7,7 +7,12 @@ import argparse
 import os
 import sys
 
-from .scene import DIFFUSE_METHODS, GLOSSY_METHODS, SAMPLING_MODES, SceneError
+from .scene import DIFFUSE_METHODS, GLOSSY_METHODS, SAMPLING_MODES, SceneError, validate_options
+
+# render option -> the command-line flag that sets it (so errors name what the user typed)
+_FLAGS = {"rsm_resolution": "--rsm", "vsgl_count": "--vsgls", "vsgl_sampling": "--sampling",
+          "diffuse_method": "--diffuse", "glossy_method": "--glossy", "reference_spp": "--spp",
+          "seed": "--seed", "fast_math": "--fast-math", "effects": "--effects"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -73,6 +78,11 @@ def _render(a) -> int:
             "diffuse_method": a.diffuse, "glossy_method": a.glossy, "reference_spp": a.spp,
             "seed": a.seed, "fast_math": a.fast_math, "effects": a.effects}
     opts = {k: v for k, v in opts.items() if v is not None}
+    for k, v in opts.items():   # check here, before a device is opened, and name the flag
+        try:
+            validate_options({k: v}, "", error=ValueError)
+        except ValueError as e:
+            raise ValueError(f"{_FLAGS[k]}: {str(e).split(': ', 1)[-1]}") from None
     with Renderer(scene, device=a.device, **opts) as r:
         frame = r.render(a.method)
     frame.save(out, png=a.png)
@@ -109,6 +119,10 @@ def main(argv=None) -> int:
         print(f"error: {msg[0] if msg else type(e).__name__}", file=sys.stderr)
         if isinstance(e, DeviceError) and len(msg) > 1:
             pass   # the build log stays available through the API (DeviceError.build_log)
+        return 2
+    except OSError as e:   # e.g. the output folder is not writable
+        what = f"cannot write {e.filename!r}: {e.strerror}" if e.filename and e.strerror else str(e)
+        print(f"error: {what}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)

@@ -137,6 +137,7 @@ class Runtime:
             raise DeviceError(f"cannot open OpenCL device {device.name.strip()!r}: {e}") from None
         self.fast_math = fast_math
         self._programs = {}
+        self._kernels = {}
         self.events = []   # (stage, event) since the last collect_timings()
 
     def program(self, name: str, defines: dict | None = None):
@@ -163,6 +164,13 @@ class Runtime:
                                   build_log=log) from None
         self._programs[key] = prog
         return prog
+
+    def kernel(self, program: str, name: str, defines: dict | None = None):
+        """A kernel object of a built program, retrieved once and reused."""
+        key = (program, name, tuple(sorted((defines or {}).items())))
+        if key not in self._kernels:
+            self._kernels[key] = cl.Kernel(self.program(program, defines), name)
+        return self._kernels[key]
 
     def run(self, stage: str, kernel, global_size, local_size, *args):
         """Enqueue `kernel` and remember its event under `stage` for the frame's timings."""

@@ -38,9 +38,8 @@ def render_direct(rt, gb: dict, lights_buf, materials_buf, nlights: int, visibil
     """Enqueue the direct-light kernel over the uploaded G-buffer `gb`; returns the output buffer
     ((H*W, 3) float32 on the device)."""
     npix = gb["npix"]
-    prog = rt.program("direct")
     vis = rt.buffer(np.ascontiguousarray(visibility, np.float32))
     out = rt.buffer(nbytes=npix * 12)
-    rt.run("direct", prog.direct_light, (npix,), None, np.int32(npix), np.int32(nlights),
+    rt.run("direct", rt.kernel("direct", "direct_light"), (npix,), None, np.int32(npix), np.int32(nlights),
            gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, lights_buf, vis, out)
     return out

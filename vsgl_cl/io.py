@@ -3,8 +3,9 @@ failed or interrupted render never leaves a half-written file over an earlier go
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
-import tempfile
+import secrets
 
 import numpy as np
 
@@ -19,7 +20,19 @@ def atomic_path(path: str):
     if not os.path.isdir(folder):
         raise ValueError(f"output: folder {folder!r} does not exist")
     stem, ext = os.path.splitext(os.path.basename(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{stem}.", suffix=f".tmp{ext}", dir=folder)
+    # Not tempfile.mkstemp: its 0600 mode would end up on the output. Mode 0666 & ~umask is
+    # what a plain open() gives; O_EXCL keeps the name ours.
+    for _ in range(100):
+        tmp = os.path.join(folder, f".{stem}.{secrets.token_hex(4)}.tmp{ext}")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:
+            continue
+        except OSError as e:
+            raise OSError(e.errno, e.strerror, path) from None
+    else:
+        raise OSError(errno.EEXIST, "cannot create a temporary file", path)
     os.close(fd)
     try:
         yield tmp
@@ -30,10 +43,12 @@ def atomic_path(path: str):
         raise
 
 
-def _check_image(name, a):
+def _check_image(name, a, shape=None):
     a = np.asarray(a)
-    if a.ndim != 3 or a.shape[2] != 3:
-        raise ValueError(f"{name}: must be (H, W, 3), got shape {a.shape}")
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise ValueError(f"{name}: must be (H, W, 3) with H, W >= 1, got shape {a.shape}")
+    if shape is not None and a.shape != shape:
+        raise ValueError(f"{name}: must have the image's shape {shape}, got {a.shape}")
     return np.ascontiguousarray(a, np.float32)   # OpenEXR writes non-contiguous arrays wrongly
 
 
@@ -43,13 +58,16 @@ def write_exr(path: str, image: np.ndarray, aovs: dict | None = None, metadata: 
 
     channels = {"RGB": _check_image("image", image)}
     for k, v in (aovs or {}).items():
-        channels[k] = _check_image(f"aovs[{k!r}]", v)
+        channels[k] = _check_image(f"aovs[{k!r}]", v, channels["RGB"].shape)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for k, v in (metadata or {}).items():
         header[k] = str(v)
     with atomic_path(path) as tmp:
         with OpenEXR.File(header, channels) as f:
-            f.write(tmp)
+            try:
+                f.write(tmp)
+            except RuntimeError as e:   # OpenEXR reports I/O failures (disk full, ...) this way
+                raise OSError(errno.EIO, str(e), path) from None
 
 
 def read_exr(path: str) -> dict:

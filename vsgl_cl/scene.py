@@ -40,7 +40,10 @@ def _is_number(v) -> bool:
 def _num(v, path, lo=None, hi=None, lo_open=False, hi_open=False) -> float:
     if not _is_number(v):
         _fail(path, f"must be a number, got {_describe(v)}")
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:   # a huge JSON integer literal
+        _fail(path, "must be finite, got a number too large for a float")
     if not math.isfinite(v):
         _fail(path, f"must be finite, got {v}")
     bad_lo = lo is not None and (v <= lo if lo_open else v < lo)
@@ -443,6 +446,8 @@ def load_scene(src) -> Scene:
             raise SceneError(f"cannot read scene file {source!r}: {e.strerror}") from None
         except json.JSONDecodeError as e:
             raise SceneError(f"{source}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+        except ValueError as e:   # not UTF-8, or an integer literal past Python's digit limit
+            raise SceneError(f"{source}: invalid JSON: {e}") from None
         base = os.path.dirname(os.path.abspath(source))
     elif isinstance(src, Mapping):
         data = src
@@ -465,7 +470,7 @@ def _parse(d, base, source) -> Scene:
     lights = _lights(d["lights"])
     tris, norms, mats = _objects(d["objects"], mat_index, base)
     render = validate_options(d.get("render", {}), "render")
-    anim = _animation(d["animation"], len(lights)) if "animation" in d else None
+    anim = _animation(d["animation"], lights) if "animation" in d else None
     return Scene(name=name, camera=camera, materials=materials, lights=lights,
                  triangles=tris, normals=norms, tri_material=mats, render=render,
                  animation=anim, source=source)
@@ -584,6 +589,8 @@ def _objects(objs, mat_index, base):
         m = o["material"]
         if not isinstance(m, str) or m not in mat_index:
             _fail(f"{p}.material", f"unknown material {_describe(m)} (defined: {', '.join(mat_index)})")
+        if not np.all(np.abs(tris) <= np.finfo(np.float32).max):   # also catches inf/NaN from a transform
+            _fail(p, "coordinates overflow float32")
         fn, area2 = _face_normals(tris)
         edge = np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
         keep = area2 > 1e-10 * edge ** 2
@@ -601,8 +608,6 @@ def _objects(objs, mat_index, base):
     tris = np.concatenate(all_t)
     if len(tris) == 0:
         _fail("objects", "no triangle is left after dropping degenerate ones")
-    if not np.all(np.isfinite(tris.astype(np.float32))):
-        _fail("objects", "coordinates overflow float32")
     return (np.ascontiguousarray(tris, np.float32), np.ascontiguousarray(np.concatenate(all_n), np.float32),
             np.concatenate(all_m))
 
@@ -625,10 +630,12 @@ def _transform(t, p, tris, normals):
     return tris, normals
 
 
-def _animation(a, nlights):
+def _animation(a, lights):
     _dict(a, "animation", required=("frames", "path"), optional=("light",))
     frames = _int(a["frames"], "animation.frames", 1, 100000)
-    light = _int(a.get("light", 0), "animation.light", 0, nlights - 1)
+    light = _int(a.get("light", 0), "animation.light", 0, len(lights) - 1)
+    if lights[light].kind == "directional":
+        _fail("animation.light", f"lights[{light}] is directional and has no position to move")
     path = a["path"]
     if not isinstance(path, list) or not path:
         _fail("animation.path", "must be a non-empty list of [x, y, z] points")
