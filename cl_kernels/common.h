@@ -1,7 +1,61 @@
 /* Shared definitions for every vsgl-cl kernel. OpenCL C 1.2, float32 only.
-   Constants are named here once, each with the reason for its value (VSGL_MATH.md §1.9). */
+
+   Vector width: each program is built with -DVW=1|2|4|8|16. `real` is float (VW = 1) or
+   floatVW, and every per-pixel formula is written once over `real`, so a CPU work-item shades VW
+   pixels in SIMD lanes while a GPU runs VW = 1 (ARCHITECTURE.md, "Device portability").
+   Per-light values stay scalar `float` and broadcast across the lanes. */
 #ifndef VSGL_COMMON_H
 #define VSGL_COMMON_H
+
+#ifndef VW
+#define VW 1
+#endif
+
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+
+#if VW == 1
+typedef float real;
+typedef int rmask;   /* the type of a comparison of two reals */
+#define VLOAD(i, p) ((p)[i])
+#define VSTORE(v, i, p) ((p)[i] = (v))
+#define LANE(v, j) (v)
+#else
+typedef CAT(float, VW) real;
+typedef CAT(int, VW) rmask;
+#define VLOAD(i, p) CAT(vload, VW)(i, p)
+#define VSTORE(v, i, p) CAT(vstore, VW)(v, i, p)
+#endif
+
+/* A 3-vector of VW lanes, structure-of-arrays. */
+typedef struct { real x, y, z; } real3;
+
+inline real3 r3(real x, real y, real z) { real3 v; v.x = x; v.y = y; v.z = z; return v; }
+inline real3 r3s(float3 u) { return r3((real)(u.x), (real)(u.y), (real)(u.z)); }
+inline real3 r3_add(real3 a, real3 b) { return r3(a.x + b.x, a.y + b.y, a.z + b.z); }
+inline real3 r3_sub(real3 a, real3 b) { return r3(a.x - b.x, a.y - b.y, a.z - b.z); }
+inline real3 r3_mul(real3 a, real s) { return r3(a.x * s, a.y * s, a.z * s); }
+inline real3 r3_neg(real3 a) { return r3(-a.x, -a.y, -a.z); }
+inline real r3_dot(real3 a, real3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+inline real3 r3_cross(real3 a, real3 b) {
+    return r3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+}
+inline real3 r3_select(real3 a, real3 b, rmask c) {
+    return r3(select(a.x, b.x, c), select(a.y, b.y, c), select(a.z, b.z, c));
+}
+/* Unit vector, or `fallback` where the vector is (numerically) zero: no 0/0. */
+inline real3 r3_normalize_or(real3 v, real3 fallback) {
+    real l2 = r3_dot(v, v);
+    real3 n = r3_mul(v, rsqrt(fmax(l2, FLT_MIN)));
+    return r3_select(n, fallback, l2 <= FLT_MIN);
+}
+/* Load / store VW consecutive entries of three SoA planes of `n` floats each. */
+inline real3 r3_load(int i, int n, __global const float *a) {
+    return r3(VLOAD(i, a), VLOAD(i, a + n), VLOAD(i, a + 2 * n));
+}
+inline void r3_store(real3 v, int i, int n, __global float *a) {
+    VSTORE(v.x, i, a); VSTORE(v.y, i, a + n); VSTORE(v.z, i, a + 2 * n);
+}
 
 /* GGX alpha floor: alpha^4 = 2^-124 stays a normal float (VSGL_MATH.md §1.9, §7 #14). */
 #define ALPHA_MIN 4.656612873077393e-10f
@@ -18,13 +72,25 @@
 /* One material = 2 float4: (rho_d.rgb, alpha), (k_s.rgb, smith) with smith 1 = separable. */
 #define MATERIAL_STRIDE 2
 
-inline float3 load3(__global const float *a, int i) { return vload3(i, a); }
-inline void store3(__global float *a, int i, float3 v) { vstore3(v, i, a); }
+/* Per-pixel material, gathered lane by lane into reals (materials differ between pixels). */
+typedef struct { real3 kd, ks; real alpha; rmask separable; rmask valid; } real_material;
 
-/* Unit vector, or 0 for a zero vector (no 0/0). */
-inline float3 safe_normalize(float3 v) {
-    float l2 = dot(v, v);
-    return l2 > FLT_MIN ? v * rsqrt(l2) : (float3)(0.0f);
+inline real_material load_materials(__global const float4 *materials, __global const int *material, int i) {
+    float kr[VW], kg[VW], kb[VW], sr[VW], sg[VW], sb[VW], al[VW], se[VW], va[VW];
+    for (int j = 0; j < VW; ++j) {
+        int m = material[i * VW + j];
+        float4 a = m >= 0 ? materials[MATERIAL_STRIDE * m] : (float4)(0.0f, 0.0f, 0.0f, 1.0f);
+        float4 b = m >= 0 ? materials[MATERIAL_STRIDE * m + 1] : (float4)(0.0f);
+        kr[j] = a.x; kg[j] = a.y; kb[j] = a.z; al[j] = a.w;
+        sr[j] = b.x; sg[j] = b.y; sb[j] = b.z; se[j] = b.w; va[j] = m >= 0 ? 1.0f : 0.0f;
+    }
+    real_material r;
+    r.kd = r3(VLOAD(0, kr), VLOAD(0, kg), VLOAD(0, kb));
+    r.ks = r3(VLOAD(0, sr), VLOAD(0, sg), VLOAD(0, sb));
+    r.alpha = fmax(VLOAD(0, al), ALPHA_MIN);
+    r.separable = VLOAD(0, se) > 0.5f;
+    r.valid = VLOAD(0, va) > 0.5f;
+    return r;
 }
 
 #endif

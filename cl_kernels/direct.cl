@@ -1,13 +1,14 @@
-/* Direct light from spot, point and directional lights, with Embree visibility
-   (vsgl_cl/direct.py). One work-item per pixel. */
+/* Direct light from spot, point and directional lights with Embree visibility
+   (vsgl_cl/direct.py). Each work-item shades VW pixels; G-buffer planes are SoA of `npix`
+   (a multiple of VW) floats each. */
 #include "common.h"
 #include "ggx.h"
 
 /* Linear-in-angle spot falloff: 1 inside the beam, 0 outside the cutoff (SCENE_FORMAT.md). */
-inline float spot_falloff(float cos_theta, float cutoff, float beam) {
-    float theta = acos(clamp(cos_theta, -1.0f, 1.0f));
-    float lin = clamp((cutoff - theta) / fmax(cutoff - beam, FLT_MIN), 0.0f, 1.0f);
-    return cutoff > beam ? lin : (theta <= cutoff ? 1.0f : 0.0f);
+inline real spot_falloff(real cos_theta, float cutoff, float beam) {
+    real theta = acos(clamp(cos_theta, -1.0f, 1.0f));
+    if (cutoff > beam) return clamp((cutoff - theta) / (cutoff - beam), 0.0f, 1.0f);
+    return select((real)0.0f, (real)1.0f, theta <= cutoff);
 }
 
 __kernel void direct_light(int npix, int nlights,
@@ -16,34 +17,33 @@ __kernel void direct_light(int npix, int nlights,
                            __global const float4 *materials, __global const float4 *lights,
                            __global const float *visibility, __global float *out) {
     int i = get_global_id(0);
-    if (i >= npix) return;
-    int m = material[i];
-    float3 sum = (float3)(0.0f);
-    if (m >= 0) {
-        float3 x = load3(position, i), n = load3(normal, i), wo = load3(view, i);
-        for (int l = 0; l < nlights; ++l) {
-            float vis = visibility[l * npix + i];
-            if (vis <= 0.0f) continue;
-            float4 h = lights[LIGHT_STRIDE * l];
-            float3 lp = lights[LIGHT_STRIDE * l + 1].xyz, axis = lights[LIGHT_STRIDE * l + 2].xyz;
-            float3 inten = lights[LIGHT_STRIDE * l + 3].xyz;
-            int type = (int)h.x;
-            float3 wi;
-            float3 e;   /* irradiance on a plane facing the light */
-            if (type == LIGHT_DIRECTIONAL) {
-                wi = -axis;
-                e = inten;
-            } else {
-                float3 d = lp - x;
-                float d2 = fmax(dot(d, d), FLT_MIN);
-                wi = d * rsqrt(d2);
-                float fall = type == LIGHT_SPOT ? spot_falloff(dot(-wi, axis), h.y, h.z) : 1.0f;
-                e = inten * (fall / d2);
-            }
-            float cosi = dot(n, wi);
-            if (cosi <= 0.0f) continue;
-            sum += brdf_eval(materials, m, n, wi, wo) * e * (cosi * vis);
+    if (i * VW >= npix) return;
+    real_material m = load_materials(materials, material, i);
+    real3 x = r3_load(i, npix, position), n = r3_load(i, npix, normal), wo = r3_load(i, npix, view);
+    real3 sum = r3(0.0f, 0.0f, 0.0f);
+    for (int l = 0; l < nlights; ++l) {
+        real vis = VLOAD(i, visibility + l * npix);
+        float4 h = lights[LIGHT_STRIDE * l];
+        float3 lp = lights[LIGHT_STRIDE * l + 1].xyz, axis = lights[LIGHT_STRIDE * l + 2].xyz;
+        float3 inten = lights[LIGHT_STRIDE * l + 3].xyz;
+        int type = (int)h.x;
+        real3 wi;
+        real e;   /* irradiance on a plane facing the light, per unit intensity */
+        if (type == LIGHT_DIRECTIONAL) {
+            wi = r3s(-axis);
+            e = (real)1.0f;
+        } else {
+            real3 d = r3_sub(r3s(lp), x);
+            real d2 = fmax(r3_dot(d, d), FLT_MIN);
+            wi = r3_mul(d, rsqrt(d2));
+            real fall = type == LIGHT_SPOT ? spot_falloff(-r3_dot(wi, r3s(axis)), h.y, h.z) : (real)1.0f;
+            e = fall / d2;
         }
+        real cosi = fmax(r3_dot(n, wi), 0.0f);
+        real3 f = brdf_eval(m, n, wi, wo);
+        real s = e * cosi * vis;
+        sum = r3_add(sum, r3(f.x * (s * inten.x), f.y * (s * inten.y), f.z * (s * inten.z)));
     }
-    store3(out, i, sum);
+    real ok = select((real)0.0f, (real)1.0f, m.valid);
+    r3_store(r3_mul(sum, ok), i, npix, out);
 }

@@ -1,5 +1,6 @@
-/* Elementwise entry points into the device's own functions, so tests and vsgl_cl.sgmath probe
-   exactly the code that shades. */
+/* Elementwise entry points into the device's own functions (vsgl_cl.sgmath), built with the same
+   VW as the shading kernels so tests probe exactly the code that shades. Arrays are SoA planes of
+   `n` floats (a multiple of VW). */
 #include "common.h"
 #include "ggx.h"
 
@@ -7,6 +8,7 @@ __kernel void probe_brdf(int n, __global const float *nrm, __global const float 
                          __global const float *wo, __global const float4 *materials,
                          __global const int *material, __global float *out) {
     int i = get_global_id(0);
-    if (i >= n) return;
-    store3(out, i, brdf_eval(materials, material[i], load3(nrm, i), load3(wi, i), load3(wo, i)));
+    if (i * VW >= n) return;
+    real_material m = load_materials(materials, material, i);
+    r3_store(brdf_eval(m, r3_load(i, n, nrm), r3_load(i, n, wi), r3_load(i, n, wo)), i, n, out);
 }

@@ -126,10 +126,19 @@ def describe(device) -> dict:
 class Runtime:
     """A context, a profiling queue and a cache of built programs for one device."""
 
-    def __init__(self, device=None, fast_math: bool = False):
+    def __init__(self, device=None, fast_math: bool = False, vector_width: int | None = None):
         if device is None or isinstance(device, str):
             device = choose_device(device)
         self.device = device
+        # Pixels per work-item (common.h VW): CPUs need explicit SIMD across pixels
+        # (PLATFORM_NOTES.md: ~10x on PoCL); GPUs vectorise across work-items themselves.
+        if vector_width is None and os.environ.get("VSGL_VECTOR_WIDTH"):
+            vector_width = int(os.environ["VSGL_VECTOR_WIDTH"])
+        if vector_width is None:
+            vector_width = 8 if device.type & cl.device_type.CPU else 1
+        if vector_width not in (1, 2, 4, 8, 16):
+            raise ValueError(f"vector_width: must be 1, 2, 4, 8 or 16, got {vector_width}")
+        self.vw = vector_width
         try:
             self.context = cl.Context([device])
             self.queue = cl.CommandQueue(self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
@@ -142,7 +151,7 @@ class Runtime:
 
     def program(self, name: str, defines: dict | None = None):
         """Build (once) cl_kernels/<name>.cl with -D defines and -I cl_kernels."""
-        defines = dict(defines or {})
+        defines = {"VW": self.vw, **(defines or {})}
         key = (name, tuple(sorted(defines.items())))
         if key in self._programs:
             return self._programs[key]
@@ -167,7 +176,7 @@ class Runtime:
 
     def kernel(self, program: str, name: str, defines: dict | None = None):
         """A kernel object of a built program, retrieved once and reused."""
-        key = (program, name, tuple(sorted((defines or {}).items())))
+        key = (program, name, tuple(sorted({"VW": self.vw, **(defines or {})}.items())))
         if key not in self._kernels:
             self._kernels[key] = cl.Kernel(self.program(program, defines), name)
         return self._kernels[key]
@@ -195,6 +204,21 @@ class Runtime:
             size = array.nbytes if array is not None else nbytes
             raise DeviceError(f"cannot allocate {size} bytes on {self.device.name.strip()} ({e}); "
                               "lower the resolution or rsm_resolution") from None
+
+    def padded(self, n: int) -> int:
+        """n rounded up to a whole number of VW-wide work-items."""
+        return -(-max(n, 1) // self.vw) * self.vw
+
+    def soa(self, a: np.ndarray, npad: int, fill: float = 0.0) -> np.ndarray:
+        """(n, k) -> (k * npad,) float32 structure-of-arrays planes, padded with `fill`."""
+        a = np.asarray(a, np.float32).reshape(len(a), -1)
+        out = np.full((a.shape[1], npad), fill, np.float32)
+        out[:, : len(a)] = a.T
+        return out.reshape(-1)
+
+    def unsoa(self, flat: np.ndarray, n: int, k: int = 3) -> np.ndarray:
+        """Inverse of soa: (k * npad,) -> (n, k)."""
+        return np.ascontiguousarray(flat.reshape(k, -1)[:, :n].T)
 
     def read(self, buf, shape, dtype=np.float32) -> np.ndarray:
         out = np.empty(shape, dtype)

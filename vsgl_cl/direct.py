@@ -35,11 +35,13 @@ def pack_materials(scene: Scene) -> np.ndarray:
 
 
 def render_direct(rt, gb: dict, lights_buf, materials_buf, nlights: int, visibility: np.ndarray):
-    """Enqueue the direct-light kernel over the uploaded G-buffer `gb`; returns the output buffer
-    ((H*W, 3) float32 on the device)."""
-    npix = gb["npix"]
-    vis = rt.buffer(np.ascontiguousarray(visibility, np.float32))
+    """Enqueue the direct-light kernel over the uploaded G-buffer `gb` (SoA planes of gb["npad"]
+    floats); returns the output buffer (3 SoA planes on the device)."""
+    npix = gb["npad"]
+    vis = np.zeros((nlights, npix), np.float32)
+    vis[:, : gb["npix"]] = np.asarray(visibility, np.float32).reshape(nlights, -1)
+    vis = rt.buffer(vis)
     out = rt.buffer(nbytes=npix * 12)
-    rt.run("direct", rt.kernel("direct", "direct_light"), (npix,), None, np.int32(npix), np.int32(nlights),
+    rt.run("direct", rt.kernel("direct", "direct_light"), (npix // rt.vw,), None, np.int32(npix), np.int32(nlights),
            gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, lights_buf, vis, out)
     return out

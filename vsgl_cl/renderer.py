@@ -56,7 +56,7 @@ class Renderer:
         gb = self._upload_gbuffer(gbuf)
         lights = rt.buffer(direct.pack_lights(scene))
         out = direct.render_direct(rt, gb, lights, self._materials, len(scene.lights), vis)
-        img_direct = rt.read(out, (h, w, 3))
+        img_direct = rt.unsoa(rt.read(out, (3 * gb["npad"],)), h * w).reshape(h, w, 3)
         timings.update(rt.collect_timings())
         timings["total"] = (time.perf_counter() - t0) * 1e3
         zero = np.zeros_like(img_direct)
@@ -67,10 +67,15 @@ class Renderer:
                      options=opts, device=self.device)
 
     def _upload_gbuffer(self, gbuf) -> dict:
+        """G-buffer as SoA planes padded to whole VW-wide work-items (padding: material -1)."""
         rt = self.runtime
-        return {"npix": int(gbuf.material.size), "position": rt.buffer(gbuf.position),
-                "normal": rt.buffer(gbuf.normal), "view": rt.buffer(gbuf.view_dir),
-                "material": rt.buffer(np.ascontiguousarray(gbuf.material, np.int32))}
+        n = int(gbuf.material.size)
+        npad = rt.padded(n)
+        mat = np.full(npad, -1, np.int32)
+        mat[:n] = gbuf.material.reshape(-1)
+        up = lambda a: rt.buffer(rt.soa(a.reshape(n, 3), npad))
+        return {"npix": n, "npad": npad, "position": up(gbuf.position), "normal": up(gbuf.normal),
+                "view": up(gbuf.view_dir), "material": rt.buffer(mat)}
 
     def close(self):
         self.tracer.close()

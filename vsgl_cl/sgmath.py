@@ -53,9 +53,13 @@ def brdf(normal, wi, wo, diffuse, specular, roughness, smith="correlated") -> np
     mats[:, 0, :3], mats[:, 0, 3] = kd, np.maximum(r * r, np.float32(2.0 ** -31))
     mats[:, 1, :3], mats[:, 1, 3] = ks, float(smith == "separable")
     rt = runtime()
-    out = rt.buffer(nbytes=N * 12)
-    rt.run("probe", rt.kernel("probe", "probe_brdf"), (max(N, 1),), None, np.int32(N), rt.buffer(n), rt.buffer(wi), rt.buffer(wo),
-           rt.buffer(mats.reshape(-1, 4)), rt.buffer(np.arange(N, dtype=np.int32)), out)
-    res = rt.read(out, (N, 3))
+    npad = rt.padded(N)
+    ids = np.zeros(npad, np.int32)
+    ids[:N] = np.arange(N)
+    out = rt.buffer(nbytes=npad * 12)
+    rt.run("probe", rt.kernel("probe", "probe_brdf"), (npad // rt.vw,), None, np.int32(npad),
+           rt.buffer(rt.soa(n, npad)), rt.buffer(rt.soa(wi, npad)), rt.buffer(rt.soa(wo, npad)),
+           rt.buffer(mats.reshape(-1, 4)), rt.buffer(ids), out)
+    res = rt.unsoa(rt.read(out, (3 * npad,)), N)
     rt.events.clear()
     return res
