@@ -74,6 +74,8 @@ def _render(a) -> int:
         raise ValueError(f"--output: must end in .exr or .png, got {out!r}")
     if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
         raise ValueError(f"--output: folder {os.path.dirname(os.path.abspath(out))!r} does not exist")
+    if os.path.isdir(out):
+        raise ValueError(f"--output: {out!r} is a folder")
     opts = {"rsm_resolution": a.rsm, "vsgl_count": a.vsgls, "vsgl_sampling": a.sampling,
             "diffuse_method": a.diffuse, "glossy_method": a.glossy, "reference_spp": a.spp,
             "seed": a.seed, "fast_math": a.fast_math, "effects": a.effects}
@@ -96,13 +98,19 @@ def _render(a) -> int:
 
 
 def _devices(a) -> int:
-    from .device import choose_device, devices
+    from .device import DeviceError, choose_device, devices
 
     rows = devices()
-    default = choose_device()
+    try:
+        default = choose_device()
+    except DeviceError as e:   # e.g. a stale PYOPENCL_CTX: still list what there is
+        default, why = None, str(e).strip().splitlines()[0]
     for spec, plat, name, ver in rows:
-        mark = "*" if name == default.name.strip() and ver == default.platform.version.strip() else " "
+        # by identity, not by name: two identical GPUs (or two PoCLs) must not both be marked
+        mark = "*" if default is not None and choose_device(spec) == default else " "
         print(f"{mark} {spec:6s} {name}  [{plat}, {ver}]")
+    if default is None:
+        print(f"no default device: {why}")
     print("* = default (set PYOPENCL_CTX or pass --device SPEC to choose another)")
     return 0
 
