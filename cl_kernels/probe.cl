@@ -12,3 +12,37 @@ __kernel void probe_brdf(int n, __global const float *nrm, __global const float 
     real_material m = load_materials(materials, material, i);
     r3_store(brdf_eval(m, r3_load(i, n, nrm), r3_load(i, n, wi), r3_load(i, n, wo)), i, n, out);
 }
+
+#include "sg.h"
+
+/* Scalar SG functions by code (vsgl_cl/sgmath.py _OPS): out = op(a, b). */
+__kernel void probe_sg(int n, int op, __global const float *a, __global const float *b, __global float *out) {
+    int i = get_global_id(0);
+    if (i * VW >= n) return;
+    real x = VLOAD(i, a), y = VLOAD(i, b), r;
+    switch (op) {
+        case 0: r = sg_integral(x); break;
+        case 1: r = sg_clamped_cosine_accurate(x, y); break;
+        case 2: r = sg_clamped_cosine_cheap(x, y); break;
+        case 3: r = sg_hemisphere_integral(x, y); break;
+        case 4: r = vmf_hemisphere_fraction(x, y); break;
+        case 5: r = vmf_sharpness_to_axis_length(x); break;
+        case 6: r = vmf_axis_length_to_sharpness(x); break;
+        default: r = sg_expm1_over_x(x); break;
+    }
+    VSTORE(r, i, out);
+}
+
+__kernel void probe_sg_product(int n, __global const float *axis1, __global const float *lam1,
+                               __global const float *axis2, __global const float *lam2,
+                               __global float *axis, __global float *lam, __global float *log_a) {
+    int i = get_global_id(0);
+    if (i * VW >= n) return;
+    real3 ax;
+    real l, la;
+    real3 a1 = r3_load(i, n, axis1);
+    sg_product(a1, VLOAD(i, lam1), r3_load(i, n, axis2), VLOAD(i, lam2), a1, &ax, &l, &la);
+    r3_store(ax, i, n, axis);
+    VSTORE(l, i, lam);
+    VSTORE(la, i, log_a);
+}

@@ -11,10 +11,11 @@ RHO = np.array([0.8, 0.6, 0.4])
 
 
 def _render(d):
+    """-> (frame, G-buffer, world positions (H, W, 3) float64)."""
     with vsgl_cl.Renderer(d) as r:
         frame = r.render("direct")
         gb = raycast.render_gbuffer(r.scene, r.tracer)
-    return frame, gb
+    return frame, gb, gb.position + gb.frame_origin
 
 
 def _check(frame, gb, expected, weight=None):
@@ -35,8 +36,7 @@ def test_spot_on_diffuse_plane():
     I = np.array([3.0, 2.0, 1.0])
     d = scene([{"type": "spot", "position": [0.3, 1.5, -0.2], "look_at": [0, 0, 0], "intensity": I.tolist(),
                 "cutoff_deg": 40, "beam_deg": 25}], [ground()])
-    frame, gb = _render(d)
-    x = gb.position.astype(np.float64)
+    frame, gb, x = _render(d)
     n = gb.normal.astype(np.float64)
     L = np.array([0.3, 1.5, -0.2])
     v = L - x
@@ -54,8 +54,8 @@ def test_point_on_diffuse_plane():
     I = np.array([2.0, 2.0, 2.0])
     L = np.array([-0.4, 0.7, 0.3])
     d = scene([{"type": "point", "position": L.tolist(), "intensity": I.tolist()}], [ground()])
-    frame, gb = _render(d)
-    x, n = gb.position.astype(np.float64), gb.normal.astype(np.float64)
+    frame, gb, x = _render(d)
+    n = gb.normal.astype(np.float64)
     v = L - x
     dist2 = np.sum(v * v, -1)
     cos = np.clip(np.sum(n * v, -1) / np.sqrt(dist2), 0, None)
@@ -68,7 +68,7 @@ def test_directional_on_diffuse_plane():
     w = np.array([0.3, -1.0, 0.2])
     w /= np.linalg.norm(w)
     d = scene([{"type": "directional", "direction": w.tolist(), "irradiance": E.tolist()}], [ground()])
-    frame, gb = _render(d)
+    frame, gb, _ = _render(d)
     cos = np.clip(gb.normal.astype(np.float64) @ -w, 0, None)
     expected = RHO / np.pi * E * cos[..., None] * (gb.material >= 0)[..., None]
     _check(frame, gb, expected)
@@ -81,8 +81,8 @@ def test_glossy_plane_matches_brdf_oracle(smith):
     mats = {"white": {"diffuse": [0.2, 0.2, 0.2], "specular": [0.7, 0.6, 0.5], "roughness": 0.3, "smith": smith}}
     cam = {"position": [-1.5, 1.2, 0.0], "look_at": [0, 0, 0], "fov_y_deg": 60, "resolution": [64, 64]}
     d = scene([{"type": "point", "position": L.tolist(), "intensity": I.tolist()}], [ground()], mats, cam)
-    frame, gb = _render(d)
-    x, n, wo = (a.astype(np.float64) for a in (gb.position, gb.normal, gb.view_dir))
+    frame, gb, x = _render(d)
+    n, wo = (a.astype(np.float64) for a in (gb.normal, gb.view_dir))
     v = L - x
     dist2 = np.sum(v * v, -1)
     wi = v / np.sqrt(dist2)[..., None]
@@ -96,12 +96,10 @@ def test_occluder_casts_a_shadow():
     blocker = {"type": "quad", "origin": [-0.3, 0.5, -0.3], "edge1": [0, 0, 0.6], "edge2": [0.6, 0, 0],
                "material": "white"}
     d = scene([{"type": "point", "position": [0, 1.0, 0], "intensity": [1, 1, 1]}], [ground(), blocker])
-    with vsgl_cl.Renderer(d) as r:
-        frame = r.render("direct")
-        gb = raycast.render_gbuffer(r.scene, r.tracer)
+    frame, gb, pos = _render(d)
     img = frame.aovs["direct"][..., 0]
-    on_floor = np.abs(gb.position[..., 1]) < 1e-4
-    xz = gb.position[..., [0, 2]]
+    on_floor = np.abs(pos[..., 1]) < 1e-4
+    xz = pos[..., [0, 2]]
     # Floor points whose segment to the light crosses the blocker (|x|,|z| < 0.3 at y = 0.5 means
     # |x|,|z| < 0.6 on the floor) are dark; points well outside are lit.
     shadow = on_floor & np.all(np.abs(xz) < 0.55, -1)
@@ -110,5 +108,5 @@ def test_occluder_casts_a_shadow():
     assert np.all(img[shadow] == 0)
     assert np.all(img[lit] > 0)
     # The top of the blocker faces the light and is lit (no self-shadowing from the ray offset).
-    top = np.abs(gb.position[..., 1] - 0.5) < 1e-4
+    top = np.abs(pos[..., 1] - 0.5) < 1e-4
     assert top.sum() > 20 and np.all(img[top] > 0)

@@ -81,7 +81,7 @@ def test_reflected_flux_and_empty_texels():
     assert np.allclose(r.roughness[hit], 0.4)
     # Normals face the light; to_light points from the texel to the light.
     assert np.all(np.sum(r.normal * r.to_light, -1)[hit] > 0)
-    tl = np.array([0, 1, 0]) - r.position[hit]
+    tl = np.array([0, 1, 0]) - (r.position + r.frame_origin)[hit]
     np.testing.assert_allclose(r.to_light[hit], tl / np.linalg.norm(tl, axis=-1, keepdims=True), atol=1e-5)
     # Footprints of the hit texels tile the plate: total area 0.25 (centre-sampled d^2/cos per texel:
     # O(1/N^2) error).
@@ -94,10 +94,11 @@ def test_rsm_row_zero_is_the_top_of_the_light_image():
     d = scene([{"type": "spot", "position": [0, 1, 0], "direction": [0, -1, 0], "intensity": [1, 1, 1],
                 "cutoff_deg": 45}], [ground(half=10)])
     s, (r,) = _rsms(d, 16)
+    pos = r.position + r.frame_origin
     t, b = raycast.onb(np.array([0.0, -1.0, 0.0]))
-    top = r.position[0].mean(axis=0) @ b
-    bottom = r.position[-1].mean(axis=0) @ b
-    left = r.position[:, 0].mean(axis=0) @ t
-    right = r.position[:, -1].mean(axis=0) @ t
+    top = pos[0].mean(axis=0) @ b
+    bottom = pos[-1].mean(axis=0) @ b
+    left = pos[:, 0].mean(axis=0) @ t
+    right = pos[:, -1].mean(axis=0) @ t
     assert top > 0 > bottom and right > 0 > left
-    assert math.isclose(float(np.abs(r.position[..., 1]).max()), 0.0, abs_tol=1e-6)
+    assert math.isclose(float(np.abs(pos[..., 1]).max()), 0.0, abs_tol=1e-6)

@@ -10,16 +10,17 @@ from .scene import DirectionalLight, PointLight, Scene, SpotLight
 LIGHT_CODES = {"spot": 0, "point": 1, "directional": 2}   # common.h LIGHT_*
 
 
-def pack_lights(scene: Scene) -> np.ndarray:
-    """(L*4, 4) float32 in the LIGHT_STRIDE layout of common.h."""
+def pack_lights(scene: Scene, origin=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """(L*4, 4) float32 in the LIGHT_STRIDE layout of common.h, positions relative to `origin`
+    (the frame origin of the G-buffer)."""
     out = np.zeros((len(scene.lights), 4, 4), np.float32)
     for i, L in enumerate(scene.lights):
         out[i, 0, 0] = LIGHT_CODES[L.kind]
         if isinstance(L, SpotLight):
             out[i, 0, 1:3] = math.radians(L.cutoff_deg), math.radians(L.beam_deg)
-            out[i, 1, :3], out[i, 2, :3], out[i, 3, :3] = L.position, L.direction, L.intensity
+            out[i, 1, :3], out[i, 2, :3], out[i, 3, :3] = L.position - origin, L.direction, L.intensity
         elif isinstance(L, PointLight):
-            out[i, 1, :3], out[i, 3, :3] = L.position, L.intensity
+            out[i, 1, :3], out[i, 3, :3] = L.position - origin, L.intensity
         elif isinstance(L, DirectionalLight):
             out[i, 2, :3], out[i, 3, :3] = L.direction, L.irradiance
     return out.reshape(-1, 4)

@@ -23,12 +23,16 @@ _CHUNK = 1 << 16   # rays per embreex call: bounds temporary memory, keeps both 
 
 @dataclass(frozen=True)
 class GBuffer:
-    """What the camera sees. Missed pixels have material -1, zero normal and finite position."""
-    position: np.ndarray   # (H, W, 3) world space
+    """What the camera sees. Missed pixels have material -1, zero normal and finite position.
+
+    Positions are relative to `frame_origin` (the scene's bounds centre, float64): float32 keeps
+    full precision however far the scene lies from the world origin (VSGL_MATH.md §3.5, §7 #9)."""
+    position: np.ndarray   # (H, W, 3) world position - frame_origin
     normal: np.ndarray     # (H, W, 3) unit shading normal, flipped toward the viewer
     geo_normal: np.ndarray  # (H, W, 3) unit geometric normal, same side as `normal`
     material: np.ndarray   # (H, W) int32, -1 where the ray missed
     view_dir: np.ndarray   # (H, W, 3) unit, from the surface toward the camera
+    frame_origin: np.ndarray = None   # (3,) float64
 
 
 @dataclass(frozen=True)
@@ -36,11 +40,12 @@ class RSM:
     """Reflective shadow map of one light face (VSGL_MATH.md §2). Arrays are (N, N, ...) float32.
 
     Texels that see nothing have zero flux, the light's position (or the ray origin for a
-    directional light) as position, and -ray direction as normal, so every value is finite."""
+    directional light) as position, and -ray direction as normal, so every value is finite.
+    Positions are relative to `frame_origin`, as in GBuffer."""
     light: int              # index into scene.lights
     face: int               # 0 for spot/directional, 0..5 (+x, -x, +y, -y, +z, -z) for point lights
     projection: str         # "perspective" | "cube" | "orthographic"
-    position: np.ndarray    # (N, N, 3) y_p
+    position: np.ndarray    # (N, N, 3) y_p - frame_origin
     normal: np.ndarray      # (N, N, 3) n_p, unit, facing the light
     to_light: np.ndarray    # (N, N, 3) omega_l,p, unit, from y_p toward the light
     flux: np.ndarray        # (N, N, 3) Phi_p, W arriving at the texel (§2.2)
@@ -49,7 +54,9 @@ class RSM:
     roughness: np.ndarray   # (N, N) perceptual roughness of the texel's material
     material: np.ndarray    # (N, N) int32, -1 where the ray missed
     footprint: np.ndarray   # (N, N) world area A_p of the texel on the surface (§2.2), 0 if empty
-    origin: np.ndarray      # (3,) float64 local origin for moments (§3.5): the light / map centre
+    moment_origin: np.ndarray  # (3,) float64 local origin of the moments (§3.5): the light or map
+                               # centre, relative to frame_origin
+    frame_origin: np.ndarray = None  # (3,) float64
 
     @property
     def resolution(self) -> int:
@@ -65,6 +72,7 @@ class Tracer:
         self._embree = rtcore_scene.EmbreeScene()
         TriangleMesh(self._embree, np.ascontiguousarray(scene.triangles, np.float32))
         lo, hi = scene.bounds
+        self.origin = 0.5 * (lo + hi)   # frame origin of every float32 position handed on
         self.diameter = float(np.linalg.norm(hi - lo))
         self.magnitude = float(np.max(np.abs(scene.bounds)))
         self._pool = ThreadPoolExecutor(THREADS) if THREADS > 1 else None
@@ -170,11 +178,11 @@ def render_gbuffer(scene: Scene, tracer: Tracer) -> GBuffer:
     o, d = camera_rays(scene)
     hit, pos, ns, ng, mat = tracer.surface(o, d)
     h, w = scene.camera.height, scene.camera.width
-    pos = np.where(hit[:, None], pos, 0.0)
     ns = np.where(hit[:, None], ns, 0.0)
     ng = np.where(hit[:, None], ng, 0.0)
+    pos = np.where(hit[:, None], pos - tracer.origin, 0.0)
     f = lambda a: np.ascontiguousarray(a.reshape(h, w, -1).astype(np.float32))
-    return GBuffer(f(pos), f(ns), f(ng), mat.reshape(h, w), f(-d))
+    return GBuffer(f(pos), f(ns), f(ng), mat.reshape(h, w), f(-d), tracer.origin.copy())
 
 
 # --------------------------------------------------------------------------- RSMs
@@ -270,7 +278,7 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, flux, measure, orig
     else:
         dist2 = np.sum((pos - o) ** 2, axis=1)
         foot = measure * dist2 / np.maximum(np.abs(np.sum(ng * to_light, axis=1)), 1e-6)
-    pos = np.where(hit[:, None], pos, o)   # empty texels: finite, at the ray origin (§2.1)
+    pos = np.where(hit[:, None], pos, o) - tracer.origin   # empty texels: finite, at the ray origin (§2.1)
     ns = np.where(hit[:, None], ns, to_light)
     f3 = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(n, n, 3).astype(np.float32))
     f1 = lambda a: np.ascontiguousarray(np.asarray(a).reshape(n, n).astype(np.float32))
@@ -278,7 +286,7 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, flux, measure, orig
                to_light=f3(to_light), flux=f3(phi), flux_diffuse=f3(phi * m["diffuse"][mi]),
                flux_specular=f3(phi * m["specular"][mi]), roughness=f1(np.where(hit, m["roughness"][mi], 0)),
                material=mat.reshape(n, n), footprint=f1(np.where(hit, foot, 0)),
-               origin=np.asarray(origin, np.float64))
+               moment_origin=np.asarray(origin, np.float64) - tracer.origin, frame_origin=tracer.origin.copy())
 
 
 # --------------------------------------------------------------------------- shadow rays
@@ -289,7 +297,7 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
     the light by the same offset (embreex has no tnear)."""
     h, w = gbuf.material.shape
     valid = gbuf.material.reshape(-1) >= 0
-    p = gbuf.position.reshape(-1, 3)[valid].astype(np.float64)
+    p = gbuf.position.reshape(-1, 3)[valid].astype(np.float64) + gbuf.frame_origin
     ng = gbuf.geo_normal.reshape(-1, 3)[valid].astype(np.float64)
     eps = tracer.epsilon
     out = np.zeros((len(scene.lights), h * w), np.float32)

@@ -6,13 +6,13 @@ import time
 
 import numpy as np
 
-from . import direct, raycast
+from . import direct, generate, pyramid, raycast, shading, vpl
 from .device import Runtime, describe
 from .effects import analyze
 from .frame import Frame
 from .scene import DEFAULT_OPTIONS, METHODS, Scene, load_scene, validate_options
 
-IMPLEMENTED_METHODS = ("direct",)
+IMPLEMENTED_METHODS = ("direct", "vsgl", "vpl")
 
 
 class Renderer:
@@ -54,17 +54,41 @@ class Renderer:
         timings["embree_shadow"] = (time.perf_counter() - t1) * 1e3
         h, w = gbuf.material.shape
         gb = self._upload_gbuffer(gbuf)
-        lights = rt.buffer(direct.pack_lights(scene))
+        lights = rt.buffer(direct.pack_lights(scene, self.tracer.origin))
         out = direct.render_direct(rt, gb, lights, self._materials, len(scene.lights), vis)
-        img_direct = rt.unsoa(rt.read(out, (3 * gb["npad"],)), h * w).reshape(h, w, 3)
+        ran, skipped, vsgls = ["embree_gbuffer", "embree_shadow", "direct"], [], None
+        ind = None
+        if method == "direct":
+            skipped.append("indirect: method 'direct' renders direct light only")
+        elif not self.effects.indirect:
+            skipped.append("indirect: no light has power or no surface reflects")
+        else:
+            t2 = time.perf_counter()
+            rsms = raycast.render_rsms(scene, opts["rsm_resolution"], self.tracer)
+            timings["embree_rsm"] = (time.perf_counter() - t2) * 1e3
+            vpls = pyramid.upload_vpls(rt, scene, rsms)
+            ran.append("embree_rsm")
+            if method == "vsgl":
+                pyr = pyramid.build_pyramid(rt, vpls)
+                parts = int(self.effects.diffuse_lobes) | (2 * int(self.effects.specular_lobes))
+                buf, k = generate.generate(rt, pyr, vpls, opts["vsgl_sampling"], opts["vsgl_count"], parts)
+                ind = shading.shade(rt, gb, self._materials, buf, k, shading.shading_defines(opts, self.effects))
+                vsgls = generate.read_vsgls(rt, buf, k, self.tracer.origin)
+                ran += ["mip_moments", "mip_reduce", "vsgl_generate", "sg_shading"]
+            else:
+                ind = vpl.gather(rt, gb, self._materials, vpls)
+                ran.append("vpl_gather")
+        read = lambda b: rt.unsoa(rt.read(b, (3 * gb["npad"],)), h * w).reshape(h, w, 3)
+        img_direct = read(out)
+        zero = np.zeros_like(img_direct)
+        ind_d, ind_s = (read(ind[0]), read(ind[1])) if ind is not None else (zero, zero)
         timings.update(rt.collect_timings())
         timings["total"] = (time.perf_counter() - t0) * 1e3
-        zero = np.zeros_like(img_direct)
-        aovs = {"direct": img_direct, "indirect": zero, "indirect_diffuse": zero, "indirect_glossy": zero}
-        ran = ("embree_gbuffer", "embree_shadow", "direct")
-        eff = _with_run(self.effects, ran, ("indirect: method 'direct' renders direct light only",))
-        return Frame(image=img_direct.copy(), aovs=aovs, timings=timings, effects=eff, method=method,
-                     options=opts, device=self.device)
+        indirect = ind_d + ind_s
+        aovs = {"direct": img_direct, "indirect": indirect, "indirect_diffuse": ind_d, "indirect_glossy": ind_s}
+        eff = _with_run(self.effects, ran, skipped)
+        return Frame(image=img_direct + indirect, aovs=aovs, timings=timings, effects=eff, method=method,
+                     options=opts, device=self.device, vsgls=vsgls)
 
     def _upload_gbuffer(self, gbuf) -> dict:
         """G-buffer as SoA planes padded to whole VW-wide work-items (padding: material -1)."""

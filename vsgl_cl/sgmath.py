@@ -63,3 +63,147 @@ def brdf(normal, wi, wo, diffuse, specular, roughness, smith="correlated") -> np
     res = rt.unsoa(rt.read(out, (3 * npad,)), N)
     rt.events.clear()
     return res
+
+
+# --------------------------------------------------------------------------- SG functions
+_OPS = {"sg_integral": 0, "accurate": 1, "sg_cosine": 2, "hemisphere": 3, "vmf_hemisphere": 4,
+        "to_axis_length": 5, "to_sharpness": 6, "expm1_over_x": 7}
+
+
+def _scalar_op(op: str, a, b=None, names=("x", "y")):
+    a = np.asarray(a, np.float32)
+    b = np.zeros_like(a) if b is None else np.asarray(b, np.float32)
+    try:
+        a, b = np.broadcast_arrays(a, b)
+    except ValueError:
+        raise ValueError(f"{names[0]}, {names[1]}: shapes {a.shape} and {b.shape} do not broadcast") from None
+    for name, v in zip(names, (a, b)):
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"{name}: must be finite")
+    shape = a.shape
+    a, b = a.reshape(-1), b.reshape(-1)
+    rt = runtime()
+    n = len(a)
+    npad = rt.padded(n)
+    pa = np.zeros(npad, np.float32)
+    pb = np.zeros(npad, np.float32)
+    pa[:n], pb[:n] = a, b
+    out = rt.buffer(nbytes=npad * 4)
+    rt.run("probe", rt.kernel("probe", "probe_sg"), (npad // rt.vw,), None, np.int32(npad), np.int32(_OPS[op]),
+           rt.buffer(pa), rt.buffer(pb), out)
+    res = rt.read(out, (npad,))[:n].reshape(shape)
+    rt.events.clear()
+    return res
+
+
+def _nonneg(name, lam):
+    lam = np.asarray(lam, np.float32)
+    if np.any(lam < 0):
+        raise ValueError(f"{name}: must be >= 0")
+    return lam
+
+
+def _cos(name, z):
+    z = np.asarray(z, np.float32)
+    if np.any(np.abs(z) > 1):
+        raise ValueError(f"{name}: must be in [-1, 1]")
+    return z
+
+
+def sg_integral(lam) -> np.ndarray:
+    """Integral of G(w; xi, lam) over the sphere, 4 pi (1 - e^-2lam)/(2 lam) (VSGL_MATH.md §1.2)."""
+    return _scalar_op("sg_integral", _nonneg("lam", lam), names=("lam", "lam"))
+
+
+def sg_clamped_cosine_integral(cos_theta, lam, method: str = "accurate") -> np.ndarray:
+    """(1/pi) int G(w; xi, lam) max(n.w, 0) dw with cos_theta = n.xi: "accurate" (Tokuyoshi 2024,
+    §5.3c) or "sg_cosine" (the cheap cosine-SG product, §5.3a)."""
+    if method not in ("accurate", "sg_cosine"):
+        raise ValueError(f"method: must be 'accurate' or 'sg_cosine', got {method!r}")
+    return _scalar_op(method, _cos("cos_theta", cos_theta), _nonneg("lam", lam), ("cos_theta", "lam"))
+
+
+def sg_hemisphere_integral(cos_theta, lam) -> np.ndarray:
+    """Integral of G over the hemisphere around n with cos_theta = n.xi (Tokuyoshi 2022, §1.6)."""
+    return _scalar_op("hemisphere", _cos("cos_theta", cos_theta), _nonneg("lam", lam), ("cos_theta", "lam"))
+
+
+def vmf_hemisphere_fraction(cos_theta, lam) -> np.ndarray:
+    """Fraction of a vMF lobe above the horizon (§1.6)."""
+    return _scalar_op("vmf_hemisphere", _cos("cos_theta", cos_theta), _nonneg("lam", lam), ("cos_theta", "lam"))
+
+
+def vmf_sharpness_to_axis_length(lam) -> np.ndarray:
+    """Exact inverse of Banerjee's estimator: the mean-vector length r of sharpness lam (§1.7)."""
+    return _scalar_op("to_axis_length", _nonneg("lam", lam), names=("lam", "lam"))
+
+
+def vmf_axis_length_to_sharpness(r) -> np.ndarray:
+    """Banerjee et al. 2005: lam = r (3 - r^2)/(1 - r^2), r clamped to [0, 1], lam <= 2^41 (§1.7)."""
+    return _scalar_op("to_sharpness", r, names=("r", "r"))
+
+
+def sg_product(axis1, lam1, axis2, lam2):
+    """G1 G2 = exp(log_amplitude) G(axis, lam) (§1.4) -> (axis (N,3), lam (N,), log_amplitude (N,))."""
+    a1 = _vec3("axis1", axis1)
+    n = len(a1)
+    a2 = _vec3("axis2", axis2, n)
+    l1 = _col("lam1", np.reshape(lam1, (-1,)), n, 0)
+    l2 = _col("lam2", np.reshape(lam2, (-1,)), n, 0)
+    rt = runtime()
+    npad = rt.padded(n)
+    pad1 = lambda v: np.concatenate([v, np.zeros(npad - n, np.float32)])
+    ax, lam, la = rt.buffer(nbytes=npad * 12), rt.buffer(nbytes=npad * 4), rt.buffer(nbytes=npad * 4)
+    rt.run("probe", rt.kernel("probe", "probe_sg_product"), (npad // rt.vw,), None, np.int32(npad),
+           rt.buffer(rt.soa(a1, npad)), rt.buffer(pad1(l1)), rt.buffer(rt.soa(a2, npad)), rt.buffer(pad1(l2)), ax, lam, la)
+    res = rt.unsoa(rt.read(ax, (3 * npad,)), n), rt.read(lam, (npad,))[:n], rt.read(la, (npad,))[:n]
+    rt.events.clear()
+    return res
+
+
+def shade_points(vsgls, positions, normals, view_dirs, diffuse, specular, roughness, *,
+                 diffuse_method: str = "accurate", glossy_method: str = "ndf_filtering",
+                 smith: str = "correlated", split: bool = False):
+    """Indirect radiance (N, 3) that `vsgls` (a VSGLSet) send toward `view_dirs` from arbitrary
+    points, by the device's own shading kernel (cl_kernels/sg_shading.cl). view_dirs point from
+    the surface toward the viewer; roughness is perceptual. With split=True returns
+    (diffuse part, glossy part)."""
+    from .generate import VSGLSet
+    from .scene import DIFFUSE_METHODS, GLOSSY_METHODS
+    from .shading import shading_defines
+
+    if not isinstance(vsgls, VSGLSet):
+        raise ValueError(f"vsgls: must be a vsgl_cl.VSGLSet, got {type(vsgls).__name__}")
+    if diffuse_method not in DIFFUSE_METHODS:
+        raise ValueError(f"diffuse_method: must be one of {DIFFUSE_METHODS}, got {diffuse_method!r}")
+    if glossy_method not in GLOSSY_METHODS:
+        raise ValueError(f"glossy_method: must be one of {GLOSSY_METHODS}, got {glossy_method!r}")
+    if smith not in ("correlated", "separable"):
+        raise ValueError(f"smith: must be 'correlated' or 'separable', got {smith!r}")
+    x = _vec3("positions", positions)
+    n = len(x)
+    nrm, v = _vec3("normals", normals, n), _vec3("view_dirs", view_dirs, n)
+    for name, a in (("normals", nrm), ("view_dirs", v)):
+        if n and np.any(np.abs(np.linalg.norm(a, axis=1) - 1) > 1e-3):
+            raise ValueError(f"{name}: must be unit vectors")
+    kd = _col("diffuse", np.reshape(diffuse, (-1, 3)), n, 0, 1)
+    ks = _col("specular", np.reshape(specular, (-1, 3)), n, 0, 1)
+    r = _col("roughness", np.reshape(roughness, (-1,)), n, 0, 1)
+    rt = runtime()
+    npad = rt.padded(n)
+    mats = np.zeros((n, 2, 4), np.float32)
+    mats[:, 0, :3], mats[:, 0, 3] = kd, np.maximum(r * r, np.float32(2.0 ** -31))
+    mats[:, 1, :3], mats[:, 1, 3] = ks, float(smith == "separable")
+    ids = np.full(npad, -1, np.int32)
+    ids[:n] = np.arange(n)
+    gb = {"npad": npad, "position": rt.buffer(rt.soa(x, npad)), "normal": rt.buffer(rt.soa(nrm, npad)),
+          "view": rt.buffer(rt.soa(v, npad)), "material": rt.buffer(ids)}
+    from .shading import shade
+
+    rec = vsgls.pack() if len(vsgls) else np.zeros((5, 4), np.float32)
+    d, s = shade(rt, gb, rt.buffer(mats.reshape(-1, 4) if n else np.zeros((2, 4), np.float32)), rt.buffer(rec),
+                 len(vsgls), shading_defines({"diffuse_method": diffuse_method, "glossy_method": glossy_method}))
+    out_d = rt.unsoa(rt.read(d, (3 * npad,)), n)
+    out_s = rt.unsoa(rt.read(s, (3 * npad,)), n)
+    rt.events.clear()
+    return (out_d, out_s) if split else out_d + out_s

@@ -1,0 +1,75 @@
+/* Indirect light from all VSGLs, per pixel, in closed form (VSGL_MATH.md §5). Each work-item
+   shades VW pixels (SoA planes of `npix` floats, npix a multiple of VW); VSGL parameters are
+   uniform scalars broadcast over the lanes. VSGL records as in vsgl_generate.cl.
+
+   Build options: DIFFUSE_METHOD 0 = accurate (Tokuyoshi 2024, §5.3c), 1 = sg_cosine (§5.3a);
+   GLOSSY_METHOD 0 = ndf_filtering (§5.4c), 1 = asg (§5.4b); HAVE_GLOSSY_RECEIVERS,
+   HAVE_DIFFUSE_LOBES, HAVE_SPECULAR_LOBES 0 compile those paths out (vsgl_cl.effects). */
+#include "common.h"
+#include "sg.h"
+
+#ifndef DIFFUSE_METHOD
+#define DIFFUSE_METHOD 0
+#endif
+#ifndef GLOSSY_METHOD
+#define GLOSSY_METHOD 0
+#endif
+#ifndef HAVE_GLOSSY_RECEIVERS
+#define HAVE_GLOSSY_RECEIVERS 1
+#endif
+#ifndef HAVE_DIFFUSE_LOBES
+#define HAVE_DIFFUSE_LOBES 1
+#endif
+#ifndef HAVE_SPECULAR_LOBES
+#define HAVE_SPECULAR_LOBES 1
+#endif
+
+#define VSGL_STRIDE 5
+
+/* One lobe's contribution per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3),
+   glossy += amp L_s/C_in (x k_s later, §5.4). */
+inline void shade_lobe(float3 mu, float var, float4 lobe, float3 c, real3 x, sg_frame f,
+                       real alpha, rmask separable, real3 *sum_d, real3 *sum_s) {
+    sg_light L = sg_incoming(mu, var, lobe.xyz, lobe.w, x, f.n);
+#if DIFFUSE_METHOD == 0
+    real td = L.amp * sg_clamped_cosine_accurate(r3_dot(f.n, L.axis), L.lam);
+#else
+    real td = L.amp * sg_clamped_cosine_cheap(r3_dot(f.n, L.axis), L.lam);
+#endif
+    *sum_d = r3_add(*sum_d, r3(td * c.x, td * c.y, td * c.z));
+#if HAVE_GLOSSY_RECEIVERS
+#if GLOSSY_METHOD == 0
+    real ts = L.amp * sg_glossy_ndf(f, alpha, L.axis, L.lam);
+#else
+    real ts = L.amp * sg_glossy_asg(f, alpha, separable, L.axis, L.lam);
+#endif
+    *sum_s = r3_add(*sum_s, r3(ts * c.x, ts * c.y, ts * c.z));
+#endif
+}
+
+__kernel void sg_shade(int npix, int nvsgl, __global const float *position, __global const float *normal,
+                       __global const float *view, __global const int *material,
+                       __global const float4 *materials, __global const float4 *vsgl,
+                       __global float *out_diffuse, __global float *out_glossy) {
+    int i = get_global_id(0);
+    if (i * VW >= npix) return;
+    real_material m = load_materials(materials, material, i);
+    real3 x = r3_load(i, npix, position);
+    sg_frame f = sg_make_frame(r3_load(i, npix, normal), r3_load(i, npix, view));
+    real3 sum_d = r3(0.0f, 0.0f, 0.0f), sum_s = sum_d;
+    for (int k = 0; k < nvsgl; ++k) {
+        __global const float4 *v = vsgl + VSGL_STRIDE * k;
+        float4 g = v[0];
+#if HAVE_DIFFUSE_LOBES
+        float3 cd = v[2].xyz;
+        if (cd.x + cd.y + cd.z > 0.0f) shade_lobe(g.xyz, g.w, v[1], cd, x, f, m.alpha, m.separable, &sum_d, &sum_s);
+#endif
+#if HAVE_SPECULAR_LOBES
+        float3 cs = v[4].xyz;
+        if (cs.x + cs.y + cs.z > 0.0f) shade_lobe(g.xyz, g.w, v[3], cs, x, f, m.alpha, m.separable, &sum_d, &sum_s);
+#endif
+    }
+    real ok = select((real)0.0f, (real)1.0f, m.valid);
+    r3_store(r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok), i, npix, out_diffuse);
+    r3_store(r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok), i, npix, out_glossy);
+}

@@ -1,0 +1,104 @@
+"""The RSM moment pyramid on the device (cl_kernels/rsm_mip.cl, VSGL_MATH.md §3.1-3.2).
+
+`upload_vpls` packs every RSM face's texels into one device buffer of VPL records (shared by the
+pyramid and the VPL gather); `build_pyramid` computes the level-0 moments relative to each face's
+local origin and reduces them down to 1x1, all on the device."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+VPL_STRIDE = 5      # float4 per VPL record (rsm_mip.cl)
+MOMENT_STRIDE = 6   # float4 per moment record (rsm_mip.cl)
+MOMENT_FIELDS = ("flux_diffuse", "q_diffuse", "flux_specular", "q_specular", "dir_diffuse", "dir_specular",
+                 "pos_diffuse", "pos_specular")
+
+
+@dataclass
+class VPLs:
+    """All RSM faces' texels on the device: `count` = faces * N^2 records."""
+    buffer: object
+    count: int
+    resolution: int
+    nfaces: int
+    origins: object        # device buffer, (nfaces, 4) float32
+    origins_host: np.ndarray
+    light_faces: np.ndarray  # (L, 2) int32: first face and face count of each light
+    total_flux: np.ndarray   # (2, 3) float64: reflected diffuse and specular flux of all texels
+
+
+def pack_vpls(rsms) -> np.ndarray:
+    """(F*N*N*5, 4) float32 records (y, A_p) (n, alpha) (w_l, separable) (P_d, 0) (P_s, 0).
+    alpha = roughness^2 (the kernel floors it at ALPHA_MIN); separable is set by the caller."""
+    recs = []
+    for r in rsms:
+        n = r.resolution * r.resolution
+        rec = np.zeros((n, VPL_STRIDE, 4), np.float32)
+        rec[:, 0, :3], rec[:, 0, 3] = r.position.reshape(n, 3), r.footprint.reshape(n)
+        rec[:, 1, :3], rec[:, 1, 3] = r.normal.reshape(n, 3), r.roughness.reshape(n) ** 2
+        rec[:, 2, :3] = r.to_light.reshape(n, 3)
+        rec[:, 3, :3], rec[:, 4, :3] = r.flux_diffuse.reshape(n, 3), r.flux_specular.reshape(n, 3)
+        recs.append(rec)
+    return np.concatenate(recs)
+
+
+def upload_vpls(rt, scene, rsms) -> VPLs:
+    recs = pack_vpls(rsms)
+    sep = scene.material_arrays()["separable"]
+    mats = np.concatenate([r.material.reshape(-1) for r in rsms])
+    recs[:, 2, 3] = np.where(mats >= 0, sep[np.maximum(mats, 0)], 0)
+    origins = np.zeros((len(rsms), 4), np.float32)
+    origins[:, :3] = [r.moment_origin for r in rsms]
+    faces = []
+    for i in range(len(scene.lights)):
+        idx = [k for k, r in enumerate(rsms) if r.light == i]
+        faces.append((idx[0], len(idx)))
+    total = np.array([sum(r.flux_diffuse.astype(np.float64).sum(axis=(0, 1)) for r in rsms),
+                      sum(r.flux_specular.astype(np.float64).sum(axis=(0, 1)) for r in rsms)])
+    return VPLs(rt.buffer(recs.reshape(-1, 4)), len(recs), rsms[0].resolution, len(rsms),
+                rt.buffer(origins), origins, np.array(faces, np.int32), total)
+
+
+@dataclass
+class Pyramid:
+    buffer: object
+    resolution: int
+    levels: int              # L + 1 for N = 2^L
+    nfaces: int
+    face_stride: int         # texels per face over all levels
+    offsets: np.ndarray      # (levels,) int32: first texel of each level within a face
+    offsets_buffer: object
+
+    def level_size(self, level: int) -> int:
+        return self.resolution >> level
+
+
+def level_offsets(n: int) -> np.ndarray:
+    sizes = [(n >> l) ** 2 for l in range(int(np.log2(n)) + 1)]
+    return np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32), int(sum(sizes))
+
+
+def build_pyramid(rt, vpls: VPLs) -> Pyramid:
+    """Level-0 moments of every texel, then 2x2 sums down to 1x1 (one launch per level)."""
+    n, f = vpls.resolution, vpls.nfaces
+    offs, stride = level_offsets(n)
+    buf = rt.buffer(nbytes=f * stride * MOMENT_STRIDE * 16)
+    rt.run("mip_moments", rt.kernel("rsm_mip", "rsm_moments", {"VW": 1}), (n * n, f), None,
+           np.int32(n * n), np.int32(stride), vpls.buffer, vpls.origins, buf)
+    reduce = rt.kernel("rsm_mip", "mip_reduce", {"VW": 1})
+    for l in range(1, len(offs)):
+        m = n >> l
+        rt.run("mip_reduce", reduce, (m, m, f), None, np.int32(m), np.int32(stride),
+               np.int32(offs[l - 1]), np.int32(offs[l]), buf)
+    return Pyramid(buf, n, len(offs), f, stride, offs, rt.buffer(offs))
+
+
+def read_level(rt, pyr: Pyramid, level: int) -> dict:
+    """The moment sums of one level as a dict of (F, n, n, k) float32 arrays (for tests)."""
+    raw = rt.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, MOMENT_STRIDE, 4))
+    m = pyr.level_size(level)
+    a = raw[:, pyr.offsets[level]: pyr.offsets[level] + m * m].reshape(pyr.nfaces, m, m, MOMENT_STRIDE, 4)
+    return {"flux_diffuse": a[..., 0, :3], "q_diffuse": a[..., 0, 3], "flux_specular": a[..., 1, :3],
+            "q_specular": a[..., 1, 3], "dir_diffuse": a[..., 2, :3], "dir_specular": a[..., 3, :3],
+            "pos_diffuse": a[..., 4, :3], "pos_specular": a[..., 5, :3]}

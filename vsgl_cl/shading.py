@@ -1,0 +1,26 @@
+"""SG shading on the device (cl_kernels/sg_shading.cl, VSGL_MATH.md §5): the indirect diffuse
+and glossy light that all VSGLs send to every G-buffer pixel."""
+from __future__ import annotations
+
+import numpy as np
+
+DIFFUSE_CODES = {"accurate": 0, "sg_cosine": 1}
+GLOSSY_CODES = {"ndf_filtering": 0, "asg": 1}
+
+
+def shading_defines(options: dict, effects=None) -> dict:
+    d = {"DIFFUSE_METHOD": DIFFUSE_CODES[options["diffuse_method"]],
+         "GLOSSY_METHOD": GLOSSY_CODES[options["glossy_method"]]}
+    if effects is not None:
+        d.update(HAVE_GLOSSY_RECEIVERS=int(effects.glossy_receivers), HAVE_DIFFUSE_LOBES=int(effects.diffuse_lobes),
+                 HAVE_SPECULAR_LOBES=int(effects.specular_lobes))
+    return d
+
+
+def shade(rt, gb: dict, materials_buf, vsgl_buf, k: int, defines: dict):
+    """Enqueue sg_shade over the uploaded G-buffer; returns (diffuse, glossy) SoA device buffers."""
+    n = gb["npad"]
+    out_d, out_s = rt.buffer(nbytes=n * 12), rt.buffer(nbytes=n * 12)
+    rt.run("sg_shading", rt.kernel("sg_shading", "sg_shade", defines), (n // rt.vw,), None, np.int32(n),
+           np.int32(k), gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vsgl_buf, out_d, out_s)
+    return out_d, out_s
