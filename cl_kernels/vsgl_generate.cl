@@ -38,7 +38,8 @@ inline float moment_weight(moments r, int parts) {
    intensity c = P / int G so the lobe carries its flux P. A lobe with no weight is switched off. */
 inline void write_lobe(float3 dir_moment, float3 flux, float scale, __global float4 *out) {
     float w = flux.x + flux.y + flux.z;
-    float3 v = dir_moment / fmax(w, FLT_MIN);
+    /* |D| <= w for real moments; a switched-off lobe (w = 0) must not divide its D by FLT_MIN */
+    float3 v = w > 0.0f ? dir_moment / w : (float3)(0.0f);
     float r = length(v);
     float3 axis = r > 0.0f ? v / r : (float3)(0.0f, 0.0f, 1.0f);
     float lam = w > 0.0f ? vmf_axis_length_to_sharpness(r) : 0.0f;

@@ -48,3 +48,95 @@ def spot_cone_flux(intensity, cutoff_deg, beam_deg):
     inner = 1 - np.cos(b)
     ramp = quad(lambda t: (c - t) / (c - b) * np.sin(t), b, c, epsabs=1e-14, epsrel=1e-12)[0] if c > b else 0.0
     return 2 * np.pi * np.asarray(intensity, float) * (inner + ramp)
+
+
+# --------------------------------------------------------------------------- VSGL oracles
+LAMBDA_MAX = 2.0 ** 41
+LAMBERT_AXIS_LENGTH = 0.5749255544   # Banerjee^-1(2.292504), VSGL_MATH.md §2.4
+
+
+def banerjee(r):
+    """lam = r (3 - r^2) / (1 - r^2), r clamped to [0, 1], capped at 2^41 (§1.7)."""
+    r = np.clip(np.asarray(r, np.float64), 0, 1)
+    with np.errstate(divide="ignore"):
+        lam = r * (3 - r * r) / ((1 - r) * (1 + r))
+    return np.minimum(lam, LAMBDA_MAX)
+
+
+def banerjee_inverse(lam):
+    """The root in [0, 1] of x^3 - lam x^2 - 3x + lam = 0, by bisection in float64 (§1.7)."""
+    lam = np.asarray(lam, np.float64)
+    lo, hi = np.zeros_like(lam), np.ones_like(lam)
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        g = mid ** 3 - 3 * mid + lam * (1 - mid) * (1 + mid)   # decreasing in x on [0, 1]
+        lo, hi = np.where(g > 0, mid, lo), np.where(g > 0, hi, mid)
+    return np.where(lam > 2.0 ** 25, 1.0, 0.5 * (lo + hi))
+
+
+def specular_lobe(n, wi, alpha):
+    """Specular VPL lobe of §2.4: axis reflect(-wi, m) about the dominant visible normal m and
+    sharpness (2/alpha^2 - 2) m_z / (4 |wi.m|), capped at 2^41."""
+    a2 = alpha[..., None] ** 2
+    wz = np.sum(n * wi, -1, keepdims=True)
+    wxy = wi - wz * n
+    t = np.sqrt(a2 * np.sum(wxy * wxy, -1, keepdims=True) + wz * wz)
+    m = a2 * wxy + (t + wz) * n
+    m /= np.linalg.norm(m, axis=-1, keepdims=True)
+    wm = np.sum(wi * m, -1, keepdims=True)
+    axis = 2 * wm * m - wi
+    lh = np.minimum(2 / a2[..., 0] - 2, LAMBDA_MAX)
+    lam = np.minimum(lh * np.sum(m * n, -1) / (4 * np.abs(wm[..., 0])), LAMBDA_MAX)
+    return axis, lam
+
+
+def rsm_moments(rsm):
+    """Level-0 moment sums of one RSM face in float64 (§3.1, §3.5): a dict like
+    vsgl_cl.pyramid.read_level, (N, N, k)."""
+    y = rsm.position.astype(np.float64) - rsm.moment_origin
+    n = rsm.normal.astype(np.float64)
+    pd, ps = rsm.flux_diffuse.astype(np.float64), rsm.flux_specular.astype(np.float64)
+    wd, ws = pd.sum(-1), ps.sum(-1)
+    alpha = np.maximum(rsm.roughness.astype(np.float64) ** 2, 2.0 ** -31)
+    axis, lam = specular_lobe(n, rsm.to_light.astype(np.float64), alpha)
+    q = np.sum(y * y, -1) + rsm.footprint.astype(np.float64) / 6
+    return {"flux_diffuse": pd, "q_diffuse": wd * q, "flux_specular": ps, "q_specular": ws * q,
+            "dir_diffuse": wd[..., None] * LAMBERT_AXIS_LENGTH * n,
+            "dir_specular": (ws * banerjee_inverse(lam))[..., None] * axis,
+            "pos_diffuse": wd[..., None] * y, "pos_specular": ws[..., None] * y}
+
+
+def reduce_moments(m, level):
+    """Sum 2^level x 2^level blocks of every moment field."""
+    out = {}
+    for k, a in m.items():
+        n = a.shape[0] >> level
+        b = 1 << level
+        out[k] = a.reshape(n, b, n, b, *a.shape[2:]).sum(axis=(1, 3))
+    return out
+
+
+def vsgl_from_moments(m, origin, parts=("diffuse", "specular")):
+    """VSGL parameters from moment sums (§3.3): mean, variance, and per lobe axis, lam, intensity."""
+    w = sum(m[f"flux_{p}"].sum(-1) for p in parts)
+    y = sum(m[f"pos_{p}"] for p in parts)
+    q = sum(m[f"q_{p}"] for p in parts)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu = y / w[..., None]
+        var = np.maximum(0.5 * (q / w - np.sum(mu * mu, -1)), 0)
+        out = {"mean": mu + origin, "variance": var}
+        for p in ("diffuse", "specular"):
+            P = m[f"flux_{p}"] if p in parts else np.zeros_like(m[f"flux_{p}"])
+            wl = P.sum(-1)
+            v = m[f"dir_{p}"] / wl[..., None]
+            r = np.linalg.norm(v, axis=-1)
+            lam = banerjee(r)
+            integral = 4 * np.pi * np.where(lam > 0, -np.expm1(-2 * lam) / (2 * lam), 1.0)
+            out[p] = {"axis": v / r[..., None], "sharpness": lam, "intensity": P / integral[..., None],
+                      "axis_length": r, "weight": wl}
+    return out
+
+
+def sg(w, xi, lam):
+    """G(w; xi, lam) = exp(lam (w.xi - 1))."""
+    return np.exp(lam * (np.sum(w * xi, -1) - 1))

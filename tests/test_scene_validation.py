@@ -265,7 +265,7 @@ def test_minimal_scene_is_valid(minimal_scene):
     s = load_scene(minimal_scene)
     assert isinstance(s, vsgl_cl.Scene)
     assert s.name == "tiny"
-    assert s.triangles.shape == (2, 3, 3) and s.triangles.dtype == np.float32
+    assert s.triangles.shape == (2, 3, 3) and s.triangles.dtype == np.float64   # float64 world space; the tracer goes to float32 locally
     assert s.normals.shape == (2, 3, 3) and s.normals.dtype == np.float32
     assert s.tri_material.tolist() == [0, 0]
     assert (s.camera.width, s.camera.height) == (16, 16)

@@ -68,18 +68,20 @@ class Tracer:
 
     def __init__(self, scene: Scene):
         self.scene = scene
-        self.triangles = scene.triangles
-        self._embree = rtcore_scene.EmbreeScene()
-        TriangleMesh(self._embree, np.ascontiguousarray(scene.triangles, np.float32))
+        self.triangles = scene.triangles   # float64 world space
         lo, hi = scene.bounds
-        self.origin = 0.5 * (lo + hi)   # frame origin of every float32 position handed on
+        # Frame origin: Embree traces, and the device shades, in float32 coordinates relative to
+        # the bounds centre, so a scene far from the world origin loses no precision.
+        self.origin = 0.5 * (lo + hi)
+        self._embree = rtcore_scene.EmbreeScene()
+        TriangleMesh(self._embree, np.ascontiguousarray(scene.triangles - self.origin, np.float32))
         self.diameter = float(np.linalg.norm(hi - lo))
-        self.magnitude = float(np.max(np.abs(scene.bounds)))
+        self.magnitude = 0.5 * self.diameter
         self._pool = ThreadPoolExecutor(THREADS) if THREADS > 1 else None
         self.rays_traced = 0
 
     # Offset of shadow-ray origins and ends: embreex has no tnear. Relative to the scene size, plus
-    # a few float32 ulps of the coordinates so scenes far from the origin do not self-shadow.
+    # a few float32 ulps of the (frame-relative) coordinates Embree works in.
     @property
     def epsilon(self) -> float:
         return 1e-4 * self.diameter + 4e-6 * self.magnitude
@@ -92,8 +94,8 @@ class Tracer:
         return list(self._pool.map(lambda s: fn(*s), spans))
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray):
-        """Closest hits of (n, 3) rays -> (tfar, prim, u, v); prim is -1 for a miss."""
-        o = np.ascontiguousarray(origins, np.float32).reshape(-1, 3)
+        """Closest hits of (n, 3) world-space rays -> (tfar, prim, u, v); prim is -1 for a miss."""
+        o = np.ascontiguousarray(np.asarray(origins, np.float64).reshape(-1, 3) - self.origin, np.float32)
         d = np.ascontiguousarray(dirs, np.float32).reshape(-1, 3)
         n = len(o)
         t = np.empty(n, np.float32)
@@ -109,8 +111,8 @@ class Tracer:
         return t, prim, u, v
 
     def visible(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
-        """(n,) bool: True where nothing is hit within (0, tfar) along each ray."""
-        o = np.ascontiguousarray(origins, np.float32).reshape(-1, 3)
+        """(n,) bool: True where nothing is hit within (0, tfar) along each world-space ray."""
+        o = np.ascontiguousarray(np.asarray(origins, np.float64).reshape(-1, 3) - self.origin, np.float32)
         d = np.ascontiguousarray(dirs, np.float32).reshape(-1, 3)
         far = np.ascontiguousarray(tfar, np.float32).reshape(-1).copy()  # embreex overwrites it
         out = np.empty(len(o), bool)
@@ -128,9 +130,12 @@ class Tracer:
         t, prim, u, v = self.intersect(origins, dirs)
         hit = prim >= 0
         p = np.where(hit, prim, 0)
-        w = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float64)[:, :, None]
-        tri = self.triangles[p].astype(np.float64)
-        pos = np.sum(w * tri, axis=1)
+        u, v = u.astype(np.float64)[:, None], v.astype(np.float64)[:, None]
+        tri = self.triangles[p]
+        # v0 + u e1 + v e2, not (1-u-v) v0 + ...: the float32 weight 1-u-v times a coordinate
+        # far from the origin would lose ~ulp(1) * |v0|.
+        pos = tri[:, 0] + u * (tri[:, 1] - tri[:, 0]) + v * (tri[:, 2] - tri[:, 0])
+        w = np.concatenate([1.0 - u - v, u, v], axis=1)[:, :, None]
         ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
         ns = np.sum(w * self.scene.normals[p].astype(np.float64), axis=1)

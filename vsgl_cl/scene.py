@@ -1,7 +1,7 @@
 """Scene loading and validation (SCENE_FORMAT.md, format 1).
 
 `load_scene(path_or_dict)` returns an immutable `Scene` whose geometry is flattened into
-float32 triangle arrays ready for Embree and the device. Every invalid field raises
+float64 triangle arrays (the tracer converts them to float32 relative to a local origin). Every invalid field raises
 `SceneError` naming its JSON path, e.g. ``lights[0].cutoff_deg: must be in (0, 90)``.
 """
 from __future__ import annotations
@@ -200,12 +200,12 @@ class Animation:
 
 @dataclass(frozen=True)
 class Scene:
-    """A validated scene. Geometry is a flat triangle soup (float32) with per-corner normals."""
+    """A validated scene. Geometry is a flat triangle soup (float64) with per-corner normals."""
     name: str
     camera: Camera
     materials: tuple            # of Material; triangles index into it
     lights: tuple               # of SpotLight | PointLight | DirectionalLight
-    triangles: np.ndarray       # (T, 3, 3) float32 corners
+    triangles: np.ndarray       # (T, 3, 3) float64 corners
     normals: np.ndarray         # (T, 3, 3) float32 unit shading normals per corner
     tri_material: np.ndarray    # (T,) int32
     render: Mapping[str, Any]   # validated default options
@@ -608,7 +608,7 @@ def _objects(objs, mat_index, base):
     tris = np.concatenate(all_t)
     if len(tris) == 0:
         _fail("objects", "no triangle is left after dropping degenerate ones")
-    return (np.ascontiguousarray(tris, np.float32), np.ascontiguousarray(np.concatenate(all_n), np.float32),
+    return (np.ascontiguousarray(tris, np.float64), np.ascontiguousarray(np.concatenate(all_n), np.float32),
             np.concatenate(all_m))
 
 

@@ -1,0 +1,54 @@
+"""The device moment pyramid against a float64 numpy reduction, level by level (VSGL_MATH.md §3.1-3.2)."""
+import numpy as np
+import pytest
+
+from vsgl_cl import pyramid
+from oracles import reduce_moments, rsm_moments
+from scenes_util import LIGHTS, glossy_room, pipeline
+
+
+@pytest.mark.parametrize("light", sorted(LIGHTS))
+def test_pyramid_matches_float64_reduction_at_every_level(light):
+    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), 32)
+    assert pyr.nfaces == (6 if light == "point" else 1) and pyr.levels == 6
+    want0 = [rsm_moments(x) for x in rsms]
+    for level in range(pyr.levels):
+        got = pyramid.read_level(r.runtime, pyr, level)
+        for f, w0 in enumerate(want0):
+            want = reduce_moments(w0, level)
+            for k, v in want.items():
+                g = got[k][f].astype(np.float64)
+                # float32 per-texel moments (~1e-6 relative; the Banerjee root of sharp specular
+                # lobes ~3e-8 absolute) summed over up to 4^5 texels: 2e-5 of the field's scale.
+                scale = np.abs(want0[f][k]).max() * (1 << 2 * level) + 1e-30
+                np.testing.assert_allclose(g, v, rtol=1e-4, atol=2e-5 * scale, err_msg=f"{k} level {level} face {f}")
+    r.close()
+
+
+def test_top_level_holds_the_total_flux():
+    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS["point"]), 16)
+    top = pyramid.read_level(r.runtime, pyr, pyr.levels - 1)
+    np.testing.assert_allclose(top["flux_diffuse"].sum(axis=(0, 1, 2)), vpls.total_flux[0], rtol=1e-5)
+    np.testing.assert_allclose(top["flux_specular"].sum(axis=(0, 1, 2)), vpls.total_flux[1], rtol=1e-5)
+    assert vpls.total_flux[1].sum() > 0.05 * vpls.total_flux[0].sum()   # the scene has glossy reflectors
+    r.close()
+
+
+def test_moments_are_relative_to_the_light():
+    """Texel positions enter relative to the face's local origin (§3.5), so moving the scene far
+    from the world origin leaves the moments unchanged."""
+    base = glossy_room(LIGHTS["spot"])
+    shifted = glossy_room(dict(LIGHTS["spot"], position=[1e4 + 0.2, 1e4 + 1.9, 1e4 + 0.1],
+                               look_at=[1e4, 1e4, 1e4]))
+    for o in shifted["objects"]:
+        for key in ("origin", "min", "max"):
+            if key in o:
+                o[key] = [c + 1e4 for c in o[key]]
+    tops = []
+    for d in (base, shifted):
+        r, rsms, vpls, pyr = pipeline(d, 32)
+        tops.append(pyramid.read_level(r.runtime, pyr, 3))
+        r.close()
+    for k in tops[0]:
+        scale = np.abs(tops[0][k]).max()
+        np.testing.assert_allclose(tops[1][k], tops[0][k], rtol=1e-4, atol=1e-5 * scale, err_msg=k)

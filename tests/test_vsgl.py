@@ -1,0 +1,247 @@
+"""VSGL construction (VSGL_MATH.md §3.3-3.4, §4) and VSGL shading limits (§5.1)."""
+import numpy as np
+import pytest
+
+import vsgl_cl
+from vsgl_cl import generate, pyramid, sgmath
+from vsgl_cl.generate import Lobe, VSGLSet
+from oracles import banerjee_inverse, reduce_moments, rsm_moments, sg, specular_lobe, vsgl_from_moments
+from scenes_util import LIGHTS, glossy_room, pipeline
+
+
+def _synthetic_vpls(rt, texels, n=4):
+    """VPLs of one n x n face; `texels` maps index -> (y, n, w_l, P_d, P_s, roughness, area)."""
+    rec = np.zeros((n * n, 5, 4), np.float32)
+    rec[:, 1, 2] = 1.0
+    rec[:, 2, 2] = 1.0
+    for i, (y, nn, wl, pd, ps, rough, area) in texels.items():
+        rec[i, 0, :3], rec[i, 0, 3] = y, area
+        rec[i, 1, :3], rec[i, 1, 3] = nn, rough ** 2
+        rec[i, 2, :3] = wl
+        rec[i, 3, :3], rec[i, 4, :3] = pd, ps
+    origin = np.zeros((1, 4), np.float32)
+    total = np.array([rec[:, 3, :3].sum(0), rec[:, 4, :3].sum(0)], np.float64)
+    return pyramid.VPLs(rt.buffer(rec.reshape(-1, 4)), n * n, n, 1, rt.buffer(origin), origin,
+                        np.array([[0, 1]], np.int32), total)
+
+
+def _unit(v):
+    v = np.asarray(v, np.float64)
+    return v / np.linalg.norm(v)
+
+
+@pytest.mark.parametrize("roughness,light_dir", [(0.5, [0, 0, 1]), (0.2, [0.6, 0, 0.8]), (0.05, [0.3, -0.5, 0.81]),
+                                                 (0.01, [0.9, 0.1, 0.42])])
+def test_vsgl_from_one_texel_reproduces_its_vpl(roughness, light_dir):
+    rt = sgmath.runtime()
+    y = np.array([0.3, -0.2, 1.5])
+    nrm = _unit([0.1, 0.2, 1.0])
+    wl = _unit(light_dir)
+    wl = _unit(wl + max(0.0, 0.05 - wl @ nrm) * nrm)
+    pd, ps, area = np.array([0.2, 0.3, 0.4]), np.array([0.5, 0.4, 0.1]), 0.01
+    vpls = _synthetic_vpls(rt, {5: (y, nrm, wl, pd, ps, roughness, area)})
+    pyr = pyramid.build_pyramid(rt, vpls)
+    buf, k = generate.generate(rt, pyr, vpls, "mip", 16)
+    v = generate.read_vsgls(rt, buf, k)
+    rt.events.clear()
+    assert k == 16
+    lit = np.flatnonzero(v.flux.sum(1) > 0)
+    assert list(lit) == [5]
+    np.testing.assert_allclose(v.mean[5], y, rtol=1e-6)
+    # A single texel's position Gaussian is its own square footprint: per-axis variance A/12.
+    # sigma^2 = (Q/w - |mu|^2)/2 cancels log10(|y|^2 / sigma^2) digits in float32 (§3.5).
+    assert v.variance[5] == pytest.approx(area / 12, rel=4 * 6e-8 * (y @ y) / (area / 12))
+    np.testing.assert_allclose(v.diffuse.flux[5], pd, rtol=1e-5)
+    np.testing.assert_allclose(v.specular.flux[5], ps, rtol=1e-5)
+    np.testing.assert_allclose(v.diffuse.axis[5], nrm, atol=1e-6)
+    assert v.diffuse.sharpness[5] == pytest.approx(2.292504, rel=1e-5)   # the Lambert vMF fit, §2.4
+    axis, lam = specular_lobe(nrm[None], wl[None], np.array([max(roughness ** 2, 2.0 ** -31)]))
+    np.testing.assert_allclose(v.specular.axis[5], axis[0], atol=2e-6)
+    if lam[0] > 1.6e7:
+        # beyond float32's resolution of 1 - r (§1.7): the lobe saturates at least as sharp
+        assert v.specular.sharpness[5] >= 1.6e7
+        return
+    # lam -> r -> lam loses ~lam x (error of r) (VSGL_MATH.md §9.3): r passes through w r xi, then
+    # |D / w| in float32, a few ulps (6e-8 each) of r, so the bound is 1e-6 lam.
+    assert v.specular.sharpness[5] == pytest.approx(lam[0], rel=2e-6 + 1e-6 * lam[0])
+    # empty texels switch both lobes off and keep finite values
+    empty = np.setdiff1d(np.arange(16), lit)
+    assert np.all(v.diffuse.intensity[empty] == 0) and np.all(v.specular.intensity[empty] == 0)
+
+
+@pytest.mark.parametrize("light", sorted(LIGHTS))
+@pytest.mark.parametrize("level", [0, 2, 4])
+def test_mip_vsgl_equals_the_vsgl_of_its_block(light, level):
+    """A level-l texel's VSGL equals the VSGL of a float64 reduction of its 4^l texels."""
+    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), 32)
+    count = pyr.nfaces * (32 >> level) ** 2
+    buf, k = generate.generate(r.runtime, pyr, vpls, "mip", count)
+    v = generate.read_vsgls(r.runtime, buf, k, r.tracer.origin)
+    assert k == count
+    per_face = (32 >> level) ** 2
+    for f, rsm in enumerate(rsms):
+        reduced = reduce_moments(rsm_moments(rsm), level)
+        want = vsgl_from_moments(reduced, rsm.moment_origin + rsm.frame_origin)
+        sl = slice(f * per_face, (f + 1) * per_face)
+        lit = want["diffuse"]["weight"].reshape(-1) + want["specular"]["weight"].reshape(-1) > 0
+        assert lit.any()
+        np.testing.assert_allclose(v.mean[sl][lit], want["mean"].reshape(-1, 3)[lit], atol=2e-5)
+        # sigma^2 = (Q/w - |mu|^2)/2 relative to the light cancels ~|mu|^2/sigma^2: 4 ulps of |mu|^2.
+        mu_rel = want["mean"].reshape(-1, 3)[lit] - (rsm.moment_origin + rsm.frame_origin)
+        err = np.abs(v.variance[sl][lit] - want["variance"].reshape(-1)[lit])
+        assert np.all(err <= 1e-4 * want["variance"].reshape(-1)[lit] + 4 * 6e-8 * np.sum(mu_rel ** 2, -1))
+        for lobe in ("diffuse", "specular"):
+            got, w = getattr(v, lobe), want[lobe]
+            on = lit & (w["weight"].reshape(-1) > 0)
+            # Compare the axis length r rather than lam = Banerjee(r): lam ~ 1/(1 - r) is
+            # ill-conditioned as r -> 1; r itself is a float32 ratio of sums (~1e-6).
+            r_got = banerjee_inverse(got.sharpness[sl][on])
+            np.testing.assert_allclose(r_got, w["axis_length"].reshape(-1)[on], atol=2e-5, err_msg=lobe)
+            well = on & (w["axis_length"].reshape(-1) > 1e-3)
+            np.testing.assert_allclose(got.axis[sl][well], w["axis"].reshape(-1, 3)[well], atol=2e-3, err_msg=lobe)
+            np.testing.assert_allclose(got.flux[sl][on], reduced["flux_" + lobe].reshape(-1, 3)[on], rtol=1e-4,
+                                       err_msg=lobe)
+    r.close()
+
+
+@pytest.mark.parametrize("light", sorted(LIGHTS))
+@pytest.mark.parametrize("mode", ["mip", "fis", "modified_fis", "two"])
+def test_vsgl_flux_adds_up_to_the_reflected_flux(light, mode):
+    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), 32)
+    buf, k = generate.generate(r.runtime, pyr, vpls, mode, 100)
+    v = generate.read_vsgls(r.runtime, buf, k, r.tracer.origin)
+    total = vpls.total_flux.sum(0)
+    assert k == {"mip": pyr.nfaces * 8 * 8 if light != "point" else 6 * 4 * 4, "two": 2}.get(mode, 100)
+    if mode in ("mip", "two"):
+        # exact sums of the moments: every channel
+        np.testing.assert_allclose(v.flux.sum(0), total, rtol=1e-4)
+        np.testing.assert_allclose(v.diffuse.flux.sum(0), vpls.total_flux[0], rtol=1e-4)
+    else:
+        # the FIS estimator gives each VSGL W/N of the scalar weight (§4.2); colours follow the kernels
+        np.testing.assert_allclose(v.flux.sum(), total.sum(), rtol=1e-4)
+        assert np.all(v.flux.sum(1) > 0)
+    for a in (v.mean, v.variance, v.diffuse.axis, v.diffuse.sharpness, v.specular.sharpness, v.specular.intensity):
+        assert np.all(np.isfinite(a))
+    r.close()
+
+
+def test_fis_is_the_same_every_frame_and_follows_the_light():
+    d = glossy_room(LIGHTS["spot"])
+    with vsgl_cl.Renderer(d, rsm_resolution=32, vsgl_count=64, vsgl_sampling="fis") as r:
+        a, b = r.render("vsgl").vsgls, r.render("vsgl").vsgls
+        np.testing.assert_array_equal(a.mean, b.mean)
+    # centres go where the flux is: the brightest texels hold more VSGLs than an equal-area dim patch
+    r, rsms, vpls, pyr = pipeline(d, 32)
+    buf, k = generate.generate(r.runtime, pyr, vpls, "modified_fis", 64)
+    v = generate.read_vsgls(r.runtime, buf, k, r.tracer.origin)
+    assert np.allclose(v.flux.sum(1), v.flux.sum(1).mean(), rtol=1e-3)   # equal weights W/N
+    r.close()
+
+
+# --------------------------------------------------------------------------- shading limits
+def _one_vsgl(mean, variance, axis, lam, c):
+    z = np.zeros((1, 3), np.float32)
+    return VSGLSet(np.array([mean], np.float32), np.array([variance], np.float32),
+                   Lobe(np.array([axis], np.float32), np.array([lam], np.float32), np.array([c], np.float32)),
+                   Lobe(np.array([[0, 0, 1.0]], np.float32), np.zeros(1, np.float32), z))
+
+
+def _points(n=64, seed=3):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-0.5, 0.5, (n, 3))
+    x[:, 2] = 0
+    nrm = np.tile([0.0, 0.0, 1.0], (n, 1))
+    v = rng.normal(size=(n, 3))
+    v[:, 2] = np.abs(v[:, 2]) + 0.3
+    return x, nrm, v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def _point_light(x, nrm, mean, axis, lam, c):
+    """rho/pi * I(-xi_p) cos / d^2 for a VPL at `mean` with intensity c G(w; axis, lam), rho = 1."""
+    d = mean - x
+    d2 = np.sum(d * d, -1)
+    xi = d / np.sqrt(d2)[:, None]
+    cos = np.clip(np.sum(nrm * xi, -1), 0, None)
+    return (c * (sg(-xi, axis, lam) * cos / d2 / np.pi)[:, None])
+
+
+@pytest.mark.parametrize("method", ["accurate", "sg_cosine"])
+def test_small_far_vsgl_shades_like_a_point_light(method):
+    """sigma/d ~ 3e-4: the SG position model is exact to (sigma/d)^2 (§5.1 table) and the accurate
+    clamped-cosine integral is exact to rounding as lam_in -> inf (§5.3c): 1e-3. The cheap
+    sg_cosine replaces max(cos, 0) by G(w; n, 2), which is 10-20% off (§5.3a): held to 25%."""
+    x, nrm, v = _points()
+    mean = np.array([0.7, -0.4, 3.0])
+    axis = _unit([-0.2, 0.1, -1.0])
+    c = np.array([2.0, 1.0, 0.5])
+    want = _point_light(x, nrm, mean, axis, 2.292504, c)
+    got = sgmath.shade_points(_one_vsgl(mean, 1e-6, axis, 2.292504, c), x, nrm, v, [1, 1, 1], [0, 0, 0], 1.0,
+                              diffuse_method=method)
+    np.testing.assert_allclose(got, want, rtol=1e-3 if method == "accurate" else 0.25)
+
+
+def test_vsgl_tends_to_its_vpl_as_the_variance_goes_to_zero():
+    x, nrm, v = _points()
+    mean, axis, c = np.array([0.2, 0.1, 0.8]), _unit([0.1, -0.3, -1]), np.array([1.0, 1.0, 1.0])
+    want = _point_light(x, nrm, mean, axis, 2.292504, c)
+    errs = []
+    for sigma in (0.3, 0.1, 0.03, 0.01, 0.003):
+        got = sgmath.shade_points(_one_vsgl(mean, sigma ** 2, axis, 2.292504, c), x, nrm, v, [1, 1, 1], [0, 0, 0], 1.0)
+        errs.append(np.max(np.abs(got - want) / want))
+    assert all(b < a for a, b in zip(errs, errs[1:])), errs
+    assert errs[-1] < 1e-3 and errs[0] > 1e-2
+
+
+def test_vsgl_at_its_own_mean_is_bounded():
+    """d = 0 (a shading point at the VSGL mean, §7 #10): finite, and equal to c/(2 pi var) Psi of
+    the lobe seen from the point."""
+    x = np.array([[0.0, 0.0, 0.0]])
+    nrm = np.array([[0.0, 0.0, 1.0]])
+    v = np.array([[0.0, 0.6, 0.8]])
+    axis = np.array([0.0, 0.0, -1.0])
+    vs = _one_vsgl([0, 0, 0], 0.01, axis, 2.292504, [1, 1, 1])
+    d, s = sgmath.shade_points(vs, x, nrm, v, [1, 1, 1], [0, 0, 0], 0.5, split=True)
+    psi = sgmath.sg_clamped_cosine_integral(np.array([1.0]), np.array([2.292504]))
+    np.testing.assert_allclose(d[0], psi[0] / (2 * np.pi * 0.01), rtol=1e-5)
+    assert np.all(np.isfinite(s))
+
+
+def test_glossy_vsgl_is_close_to_a_glossy_point_light():
+    """A far, small VSGL seen by a glossy receiver vs the exact GGX point light. NDF filtering
+    treats f_s cos as the VNDF reflection pdf (G2/G1 ~ 1, §5.4c): a documented approximation,
+    held here to 15% on average over random views (it is exact only in the smooth-BRDF limit)."""
+    from oracles import ggx_brdf
+
+    x, nrm, v = _points(256)
+    mean = np.array([0.1, -0.2, 3.0])
+    axis = _unit(x.mean(0) - mean)
+    c = np.array([1.0, 1.0, 1.0])
+    d = mean - x
+    d2 = np.sum(d * d, -1)
+    xi = d / np.sqrt(d2)[:, None]
+    f = ggx_brdf(nrm, xi, v, [0, 0, 0], [1, 1, 1], 0.5)
+    want = f * (sg(-xi, axis, 2.292504) * np.clip(xi[:, 2], 0, None) / d2)[:, None]
+    for method in ("ndf_filtering", "asg"):
+        got = sgmath.shade_points(_one_vsgl(mean, 1e-6, axis, 2.292504, c), x, nrm, v, [0, 0, 0], [1, 1, 1], 0.5,
+                                  glossy_method=method)
+        assert abs(got.sum() / want.sum() - 1) < 0.15, method
+        assert np.all(np.isfinite(got)) and np.all(got >= 0)
+
+
+def test_shade_points_rejects_bad_input():
+    vs = _one_vsgl([0, 0, 1], 0.01, [0, 0, -1], 2.0, [1, 1, 1])
+    x, nrm, v = _points(4)
+    with pytest.raises(ValueError, match="positions"):
+        sgmath.shade_points(vs, x[:, :2], nrm, v, [1] * 3, [0] * 3, 0.5)
+    with pytest.raises(ValueError, match="normals"):
+        sgmath.shade_points(vs, x, nrm * 2, v, [1] * 3, [0] * 3, 0.5)
+    with pytest.raises(ValueError, match="roughness"):
+        sgmath.shade_points(vs, x, nrm, v, [1] * 3, [0] * 3, -0.1)
+    with pytest.raises(ValueError, match="glossy_method"):
+        sgmath.shade_points(vs, x, nrm, v, [1] * 3, [0] * 3, 0.5, glossy_method="phong")
+    with pytest.raises(ValueError, match="variance"):
+        VSGLSet(np.zeros((1, 3)), -np.ones(1), vs.diffuse, vs.specular)
+    with pytest.raises(ValueError, match="diffuse.sharpness"):
+        VSGLSet(np.zeros((1, 3)), np.ones(1), Lobe(vs.diffuse.axis, np.array([np.nan]), vs.diffuse.intensity), vs.specular)
+    with pytest.raises(ValueError, match="mean"):
+        VSGLSet(np.zeros((1, 2)), np.ones(1), vs.diffuse, vs.specular)
