@@ -46,3 +46,13 @@ __kernel void probe_sg_product(int n, __global const float *axis1, __global cons
     VSTORE(l, i, lam);
     VSTORE(la, i, log_a);
 }
+
+/* out = int G1 G2 dw: exact (approx = 0) or Iwasaki's approximation (approx = 1). */
+__kernel void probe_sg_product_integral(int n, int approx, __global const float *axis1, __global const float *lam1,
+                                        __global const float *axis2, __global const float *lam2, __global float *out) {
+    int i = get_global_id(0);
+    if (i * VW >= n) return;
+    real3 a1 = r3_load(i, n, axis1), a2 = r3_load(i, n, axis2);
+    real l1 = VLOAD(i, lam1), l2 = VLOAD(i, lam2);
+    VSTORE(approx ? sg_product_integral_approx(a1, l1, a2, l2) : sg_product_integral(a1, l1, a2, l2), i, out);
+}

@@ -47,8 +47,24 @@ inline void sg_product(real3 xi1, real lam1, real3 xi2, real lam2, real3 fallbac
     real lm = sqrt(r3_dot(u, u));
     real3 d = r3_sub(xi1, xi2);
     *axis = r3_normalize_or(u, fallback);
-    *lam = fmin(lm, SG_LAMBDA_MAX);
+    *lam = lm;   /* <= lam1 + lam2: no cap needed, the inputs are capped (§1.9) */
     *log_a = -lam1 * lam2 * r3_dot(d, d) / fmax(lm + lam1 + lam2, FLT_MIN);
+}
+
+/* Integral of G1 G2 over the sphere, exactly: exp(log_a) * 4 pi E(-2 lam_m) (§1.5), both factors
+   from the stable product, so it neither overflows nor cancels. */
+inline real sg_product_integral(real3 xi1, real lam1, real3 xi2, real lam2) {
+    real3 axis;
+    real lam, log_a;
+    sg_product(xi1, lam1, xi2, lam2, xi1, &axis, &lam, &log_a);
+    return exp(log_a) * sg_integral(lam);
+}
+
+/* Iwasaki et al. 2012 approximation for sharp lobes (§1.5):
+   2 pi G(xi1; xi2, lam1 lam2 / (lam1 + lam2)) / (lam1 + lam2). */
+inline real sg_product_integral_approx(real3 xi1, real lam1, real3 xi2, real lam2) {
+    real s = fmax(lam1 + lam2, FLT_MIN);
+    return 2.0f * M_PI_F * sg_eval(xi1, xi2, lam1 * lam2 / s) / s;
 }
 
 /* Interpolation factor s(z, lam) of the hemispherical integral (Tokuyoshi 2022; §1.6). */

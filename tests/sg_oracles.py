@@ -232,9 +232,22 @@ def _banerjee_root(lam):
     real = roots[np.abs(roots.imag) <= 1e-9 * max(1.0, lam)].real
     cand = real[(real >= -1e-9) & (real <= 1 + 1e-9)]
     assert len(cand) == 1, (lam, roots)
-    # Polish e = 1 - r by Newton on h(e) = lam e (2 - e) - (2 - 3 e^2 + e^3) (the cubic with
-    # r = 1 - e): no cancellation in e, so 1 - r keeps float64 relative precision for huge lam.
-    e = min(max(1.0 - float(cand[0]), 0.0), 1.0)
+    r = min(max(float(cand[0]), 0.0), 1.0)
+    if r < 0.5:
+        # Newton on g(r) = r^3 - lam r^2 - 3r + lam from r = lam/3 (small roots: np.roots is only
+        # accurate to ~1e-16 absolute there); g's rounding is ~eps lam, so r keeps ~eps relative.
+        r = lam / 3.0 if lam < 1e-3 else r
+        for _ in range(60):
+            g = ((r - lam) * r - 3.0) * r + lam
+            dg = (3.0 * r - 2.0 * lam) * r - 3.0
+            step = g / dg
+            r -= step
+            if abs(step) <= 1e-17 * abs(r):
+                break
+        return r, 1.0 - r
+    # Near 1: Newton on h(e) = lam e (2 - e) - (2 - 3 e^2 + e^3), the cubic with r = 1 - e: no
+    # cancellation in e, so 1 - r keeps float64 relative precision for huge lam.
+    e = 1.0 - r
     for _ in range(60):
         h = lam * e * (2.0 - e) - (2.0 - 3.0 * e * e + e ** 3)
         dh = lam * (2.0 - 2.0 * e) + 6.0 * e - 3.0 * e * e

@@ -8,8 +8,9 @@
 from .device import DeviceError, devices
 from .frame import Frame
 from .renderer import Renderer, render
+from .generate import Lobe, VSGLSet
 from .scene import Scene, SceneError, load_scene
 
 __version__ = "0.1.0"
-__all__ = ["load_scene", "Scene", "SceneError", "Renderer", "render", "Frame", "devices",
+__all__ = ["load_scene", "Scene", "SceneError", "Renderer", "render", "Frame", "devices", "VSGLSet", "Lobe",
            "DeviceError", "__version__"]

@@ -132,10 +132,12 @@ class Runtime:
         self.device = device
         # Pixels per work-item (common.h VW): CPUs need explicit SIMD across pixels
         # (PLATFORM_NOTES.md: ~10x on PoCL); GPUs vectorise across work-items themselves.
+        # Measured on the 2-core AVX-512 CI machine, pip PoCL 3.0-rc2, cornell_glossy 64^2 with
+        # 256 VSGLs: sg_shading 2394 / 805 / 464 / 347 ms at VW = 1 / 4 / 8 / 16.
         if vector_width is None and os.environ.get("VSGL_VECTOR_WIDTH"):
             vector_width = int(os.environ["VSGL_VECTOR_WIDTH"])
         if vector_width is None:
-            vector_width = 8 if device.type & cl.device_type.CPU else 1
+            vector_width = 16 if device.type & cl.device_type.CPU else 1
         if vector_width not in (1, 2, 4, 8, 16):
             raise ValueError(f"vector_width: must be 1, 2, 4, 8 or 16, got {vector_width}")
         self.vw = vector_width

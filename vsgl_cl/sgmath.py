@@ -161,6 +161,26 @@ def sg_product(axis1, lam1, axis2, lam2):
     return res
 
 
+def sg_product_integral(axis1, lam1, axis2, lam2, approximate: bool = False) -> np.ndarray:
+    """Integral of G(w; axis1, lam1) G(w; axis2, lam2) over the sphere (§1.5): exact (default) or
+    the Iwasaki et al. 2012 sharp-lobe approximation."""
+    a1 = _vec3("axis1", axis1)
+    n = len(a1)
+    a2 = _vec3("axis2", axis2, n)
+    l1 = _col("lam1", np.reshape(lam1, (-1,)), n, 0)
+    l2 = _col("lam2", np.reshape(lam2, (-1,)), n, 0)
+    rt = runtime()
+    npad = rt.padded(n)
+    pad1 = lambda v: np.concatenate([v, np.zeros(npad - n, np.float32)])
+    out = rt.buffer(nbytes=npad * 4)
+    rt.run("probe", rt.kernel("probe", "probe_sg_product_integral"), (npad // rt.vw,), None, np.int32(npad),
+           np.int32(bool(approximate)), rt.buffer(rt.soa(a1, npad)), rt.buffer(pad1(l1)), rt.buffer(rt.soa(a2, npad)),
+           rt.buffer(pad1(l2)), out)
+    res = rt.read(out, (npad,))[:n]
+    rt.events.clear()
+    return res
+
+
 def shade_points(vsgls, positions, normals, view_dirs, diffuse, specular, roughness, *,
                  diffuse_method: str = "accurate", glossy_method: str = "ndf_filtering",
                  smith: str = "correlated", split: bool = False):
