@@ -19,12 +19,13 @@ typedef float real;
 typedef int rmask;   /* the type of a comparison of two reals */
 #define VLOAD(i, p) ((p)[i])
 #define VSTORE(v, i, p) ((p)[i] = (v))
-#define LANE(v, j) (v)
+#define VLOAD_UCHAR(i, p) ((float)(p)[i])
 #else
 typedef CAT(float, VW) real;
 typedef CAT(int, VW) rmask;
 #define VLOAD(i, p) CAT(vload, VW)(i, p)
 #define VSTORE(v, i, p) CAT(vstore, VW)(v, i, p)
+#define VLOAD_UCHAR(i, p) CAT(convert_float, VW)(CAT(vload, VW)(i, p))
 #endif
 
 /* A 3-vector of VW lanes, structure-of-arrays. */

@@ -3,22 +3,26 @@
    with the exact receiver BRDF and no visibility. Each work-item shades VW pixels.
    1/d^2 becomes 1/(d^2 + A_p/pi): the on-axis irradiance of a disc of the texel's footprint
    area A_p, equal to 1/d^2 beyond a few patch radii and bounded at d = 0 (the §8.2 patch view
-   of a texel; vsgl_cl/vpl.py reports its bias). VPL records as in rsm_mip.cl. */
+   of a texel; vsgl_cl/vpl.py reports its bias). VPL records as in rsm_mip.cl.
+   VPLs [p0, p1) are gathered per launch and added to the outputs when `accumulate` is set; with
+   `visibility` non-zero, vis[(p - p0) * npix + pixel] (1 visible, 0 occluded, from Embree) masks
+   each pixel-VPL pair (method "vpl_visibility"). */
 #include "common.h"
 #include "ggx.h"
 
 #define VPL_STRIDE 5
 
-__kernel void vpl_gather(int npix, int nvpl, __global const float *position, __global const float *normal,
+__kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulate,
+                         __global const float *position, __global const float *normal,
                          __global const float *view, __global const int *material,
                          __global const float4 *materials, __global const float4 *vpl,
-                         __global float *out_diffuse, __global float *out_glossy) {
+                         __global const uchar *vis, __global float *out_diffuse, __global float *out_glossy) {
     int i = get_global_id(0);
     if (i * VW >= npix) return;
     real_material m = load_materials(materials, material, i);
     real3 x = r3_load(i, npix, position), n = r3_load(i, npix, normal), wo = r3_load(i, npix, view);
     real3 sum_d = r3(0.0f, 0.0f, 0.0f), sum_s = sum_d;
-    for (int p = 0; p < nvpl; ++p) {
+    for (int p = p0; p < p1; ++p) {
         __global const float4 *v = vpl + VPL_STRIDE * p;
         float3 pd = v[3].xyz, ps = v[4].xyz;
         if (pd.x + pd.y + pd.z + ps.x + ps.y + ps.z <= 0.0f) continue;
@@ -27,6 +31,7 @@ __kernel void vpl_gather(int npix, int nvpl, __global const float *position, __g
         real d2 = r3_dot(dv, dv);
         real3 w = r3_mul(dv, rsqrt(fmax(d2, FLT_MIN)));    /* from x toward the VPL */
         real g = fmax(r3_dot(n, w), 0.0f) / (d2 + y.w * M_1_PI_F);
+        if (visibility) g *= VLOAD_UCHAR(i, vis + (size_t)(p - p0) * npix);
         real3 wback = r3_neg(w);
         real cos_p = fmax(r3_dot(r3s(np.xyz), wback), 0.0f);
         real fsp = ggx_specular(r3s(np.xyz), r3s(wl.xyz), wback, (real)fmax(np.w, ALPHA_MIN),
@@ -38,6 +43,12 @@ __kernel void vpl_gather(int npix, int nvpl, __global const float *position, __g
         sum_s = r3_add(sum_s, r3(e.x * fr, e.y * fr, e.z * fr));
     }
     real ok = select((real)0.0f, (real)1.0f, m.valid);
-    r3_store(r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok), i, npix, out_diffuse);
-    r3_store(r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok), i, npix, out_glossy);
+    real3 d = r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok);
+    real3 s = r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok);
+    if (accumulate) {
+        d = r3_add(d, r3_load(i, npix, out_diffuse));
+        s = r3_add(s, r3_load(i, npix, out_glossy));
+    }
+    r3_store(d, i, npix, out_diffuse);
+    r3_store(s, i, npix, out_glossy);
 }

@@ -321,3 +321,31 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
         vis = tracer.visible(o, wl, np.maximum(far, 0.0))
         out[i, valid] = vis
     return out.reshape(len(scene.lights), h, w)
+
+
+def pair_visibility(tracer: Tracer, gbuf: GBuffer, points: np.ndarray, normals: np.ndarray, npad: int,
+                    active: np.ndarray | None = None) -> np.ndarray:
+    """(P, npad) uint8: 1 where G-buffer pixel i sees point p (VPLs with visibility), else 0.
+
+    `points` (P, 3) are world positions on surfaces with unit `normals` facing their light;
+    both ends are offset by tracer.epsilon along their normals toward each other's side, and the
+    ray stops that far short of the point. Pixels that missed the scene, and points not in
+    `active` (P,) bool (VPLs without flux), get 0 and cost no ray."""
+    h, w = gbuf.material.shape
+    valid = np.flatnonzero(gbuf.material.reshape(-1) >= 0)
+    x = gbuf.position.reshape(-1, 3)[valid].astype(np.float64) + gbuf.frame_origin
+    ng = gbuf.geo_normal.reshape(-1, 3)[valid].astype(np.float64)
+    eps = tracer.epsilon
+    out = np.zeros((len(points), npad), np.uint8)
+    for k, (y, ny) in enumerate(zip(np.asarray(points, np.float64), np.asarray(normals, np.float64))):
+        if active is not None and not active[k]:
+            continue
+        d = y - x
+        side_x = np.where(np.sum(d * ng, axis=1) >= 0, 1.0, -1.0)[:, None]
+        side_y = np.where(d @ ny <= 0, 1.0, -1.0)[:, None]   # y's offset toward x's side
+        o = x + side_x * ng * eps
+        t = (y + side_y * ny * eps) - o
+        dist = np.linalg.norm(t, axis=1)
+        dirs = t / np.maximum(dist, 1e-30)[:, None]
+        out[k, valid] = tracer.visible(o, dirs, np.maximum(dist - eps, 0.0))
+    return out

@@ -12,7 +12,7 @@ from .effects import analyze
 from .frame import Frame
 from .scene import DEFAULT_OPTIONS, METHODS, Scene, load_scene, validate_options
 
-IMPLEMENTED_METHODS = ("direct", "vsgl", "vpl")
+IMPLEMENTED_METHODS = ("direct", "vsgl", "vpl", "vpl_visibility")
 
 
 class Renderer:
@@ -75,9 +75,17 @@ class Renderer:
                 ind = shading.shade(rt, gb, self._materials, buf, k, shading.shading_defines(opts, self.effects))
                 vsgls = generate.read_vsgls(rt, buf, k, self.tracer.origin)
                 ran += ["mip_moments", "mip_reduce", "vsgl_generate", "sg_shading"]
-            else:
+            elif method == "vpl":
                 ind = vpl.gather(rt, gb, self._materials, vpls)
                 ran.append("vpl_gather")
+            else:
+                t3 = time.perf_counter()
+                pts = np.concatenate([r.position.reshape(-1, 3) for r in rsms]).astype(np.float64) + self.tracer.origin
+                nrm = np.concatenate([r.normal.reshape(-1, 3) for r in rsms]).astype(np.float64)
+                lit = np.concatenate([(r.flux_diffuse + r.flux_specular).reshape(-1, 3).sum(1) > 0 for r in rsms])
+                ind = vpl.gather(rt, gb, self._materials, vpls, (self.tracer, gbuf, pts, nrm, lit))
+                timings["embree_vpl_visibility"] = (time.perf_counter() - t3) * 1e3
+                ran += ["embree_vpl_visibility", "vpl_gather"]
         read = lambda b: rt.unsoa(rt.read(b, (3 * gb["npad"],)), h * w).reshape(h, w, 3)
         img_direct = read(out)
         zero = np.zeros_like(img_direct)

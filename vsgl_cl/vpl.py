@@ -1,21 +1,42 @@
-"""The VPL baseline on the device (cl_kernels/vpl_gather.cl, VSGL_MATH.md §8.1): every RSM
-texel is a point light with its exact reflected intensity, gathered without visibility.
+"""The VPL baselines on the device (cl_kernels/vpl_gather.cl, VSGL_MATH.md §8.1): every RSM
+texel is a point light with its exact reflected intensity, gathered without visibility
+("vpl") or with Embree visibility for every pixel-VPL pair ("vpl_visibility").
 
 Each texel's 1/d^2 is 1/(d^2 + A_p/pi), the on-axis irradiance factor of a disc with the
-texel's footprint area A_p. It differs from 1/d^2 by less than 1% once d exceeds 10 patch radii
-and removes the VPL singularity at d = 0 (VSGL_MATH.md §8.2)."""
+texel's footprint area A_p: its bias against 1/d^2 is a factor 1/(1 + A_p/(pi d^2)), under 1%
+once d exceeds 10 patch radii, and it removes the VPL singularity at d = 0 (VSGL_MATH.md §8.2)."""
 from __future__ import annotations
 
 import numpy as np
 
+from . import raycast
 from .pyramid import VPLs
 
+# Pixel-VPL pairs whose visibility is held in memory at once (uint8): 64 MiB.
+VISIBILITY_PAIRS = 1 << 26
 
-def gather(rt, gb: dict, materials_buf, vpls: VPLs):
-    """Enqueue vpl_gather; returns (diffuse, glossy) SoA device buffers."""
+
+def gather(rt, gb: dict, materials_buf, vpls: VPLs, visibility=None):
+    """Enqueue vpl_gather; returns (diffuse, glossy) SoA device buffers.
+
+    visibility: None, or (tracer, gbuf, world positions (P,3), normals (P,3), active (P,) bool) of
+    the VPLs, traced in chunks of VPLs so memory stays bounded; inactive (unlit) VPLs cost no ray."""
     n = gb["npad"]
     out_d, out_s = rt.buffer(nbytes=n * 12), rt.buffer(nbytes=n * 12)
-    rt.run("vpl_gather", rt.kernel("vpl_gather", "vpl_gather"), (n // rt.vw,), None, np.int32(n),
-           np.int32(vpls.count), gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf,
-           vpls.buffer, out_d, out_s)
+    kernel = rt.kernel("vpl_gather", "vpl_gather")
+    args = (gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vpls.buffer)
+    if visibility is None:
+        rt.run("vpl_gather", kernel, (n // rt.vw,), None, np.int32(n), np.int32(0), np.int32(vpls.count),
+               np.int32(0), np.int32(0), *args, rt.buffer(np.zeros(4, np.uint8)), out_d, out_s)
+        return out_d, out_s
+    tracer, gbuf, points, normals, active = visibility
+    chunk = max(1, VISIBILITY_PAIRS // n)
+    first = True
+    for p0 in range(0, vpls.count, chunk):
+        p1 = min(p0 + chunk, vpls.count)
+        vis = raycast.pair_visibility(tracer, gbuf, points[p0:p1], normals[p0:p1], n, active[p0:p1])
+        rt.run("vpl_gather", kernel, (n // rt.vw,), None, np.int32(n), np.int32(p0), np.int32(p1), np.int32(1),
+               np.int32(not first), *args, rt.buffer(vis), out_d, out_s)
+        rt.queue.finish()   # the chunk's visibility buffer can go
+        first = False
     return out_d, out_s

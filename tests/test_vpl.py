@@ -1,0 +1,46 @@
+"""The VPL baselines: "vpl" (no visibility) and "vpl_visibility" (Embree per pixel-VPL pair)."""
+import numpy as np
+
+import vsgl_cl
+from vsgl_cl import vpl
+from scenes_util import scene
+
+
+def _corner(extra=()):
+    """A lit floor and a back wall facing the camera: every floor VPL sees every wall pixel."""
+    mats = {"white": {"diffuse": [0.7, 0.7, 0.7]},
+            "gloss": {"diffuse": [0.2, 0.2, 0.2], "specular": [0.6, 0.6, 0.6], "roughness": 0.3}}
+    objs = [{"type": "quad", "origin": [-1, 0, -1], "edge1": [0, 0, 2], "edge2": [2, 0, 0], "material": "gloss"},
+            {"type": "quad", "origin": [-1, 0, -1], "edge1": [2, 0, 0], "edge2": [0, 2, 0], "material": "white"},
+            *extra]
+    cam = {"position": [0, 1, 3], "look_at": [0, 0.8, -1], "fov_y_deg": 50, "resolution": [24, 24]}
+    light = {"type": "spot", "position": [0, 1.8, 0.5], "look_at": [0, 0, 0], "intensity": [4, 4, 4], "cutoff_deg": 50}
+    return scene([light], objs, mats, cam)
+
+
+def test_vpl_equals_vpl_visibility_where_nothing_occludes():
+    with vsgl_cl.Renderer(_corner(), rsm_resolution=16) as r:
+        a, b = r.render("vpl"), r.render("vpl_visibility")
+    assert a.aovs["indirect"].sum() > 0
+    # Same kernel, all pairs visible: identical up to the order-free float32 sum (bit-equal here).
+    np.testing.assert_allclose(b.aovs["indirect_diffuse"], a.aovs["indirect_diffuse"], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(b.aovs["indirect_glossy"], a.aovs["indirect_glossy"], rtol=1e-6, atol=1e-9)
+    assert "embree_vpl_visibility" in b.timings
+
+
+def test_vpl_visibility_casts_indirect_shadows(monkeypatch):
+    blocker = {"type": "box", "min": [-0.5, 0.3, -0.95], "max": [0.5, 0.5, -0.6], "material": "white"}
+    d = _corner([blocker])
+    # small chunks: the gather is accumulated over several visibility launches
+    monkeypatch.setattr(vpl, "VISIBILITY_PAIRS", 24 * 24 * 37)
+    with vsgl_cl.Renderer(d, rsm_resolution=16) as r:
+        a, b = r.render("vpl"), r.render("vpl_visibility")
+    ia, ib = a.aovs["indirect"].sum(-1), b.aovs["indirect"].sum(-1)
+    assert np.all(ib <= ia * (1 + 1e-6) + 1e-9)      # visibility only removes light
+    assert (ib < 0.9 * ia).mean() > 0.05               # and some pixels lose a good part of it
+    assert np.all(np.isfinite(b.aovs["indirect"])) and np.all(b.aovs["indirect"] >= 0)
+    with monkeypatch.context() as m:
+        m.setattr(vpl, "VISIBILITY_PAIRS", 1 << 26)
+        with vsgl_cl.Renderer(d, rsm_resolution=16) as r:
+            c = r.render("vpl_visibility")
+    np.testing.assert_allclose(c.aovs["indirect"], b.aovs["indirect"], rtol=1e-5, atol=1e-9)
