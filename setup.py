@@ -12,7 +12,8 @@ setup(
     package_dir={"vsgl_cl": "vsgl_cl", "vsgl_cl.cl_kernels": "cl_kernels"},
     package_data={"vsgl_cl.cl_kernels": ["*.cl", "*.h"]},
     install_requires=["numpy>=1.24", "pyopencl>=2024.1", "pocl-binary-distribution>=3.0",
-                      "embreex>=4.3", "OpenEXR>=3.3", "Pillow>=10", "tqdm>=4.60"],
+                      "embreex>=4.3", "OpenEXR>=3.3", "Pillow>=10", "tqdm>=4.60",
+                      "flip-evaluator>=1.7"],
     extras_require={"test": ["pytest>=8", "scipy>=1.11", "hypothesis>=6.100"]},
     entry_points={"console_scripts": ["vsgl-cl=vsgl_cl.cli:main"]},
 )
