@@ -30,9 +30,18 @@ inline real ggx_specular(real3 n, real3 wi, real3 wo, real alpha, rmask separabl
     return select((real)0.0f, f, iz > 0.0f && oz > 0.0f);
 }
 
-/* Full receiver BRDF (RGB) for per-lane materials; zero below either horizon. */
+#ifndef HAVE_GLOSSY_RECEIVERS
+#define HAVE_GLOSSY_RECEIVERS 1
+#endif
+
+/* Full receiver BRDF (RGB) for per-lane materials; zero below either horizon. Without glossy
+   receivers in the scene (vsgl_cl.effects) every k_s is 0 and the GGX term is compiled out. */
 inline real3 brdf_eval(real_material m, real3 n, real3 wi, real3 wo) {
+#if HAVE_GLOSSY_RECEIVERS
     real fs = ggx_specular(n, wi, wo, m.alpha, m.separable);
+#else
+    real fs = 0.0f;
+#endif
     real up = select((real)0.0f, (real)1.0f, r3_dot(n, wi) > 0.0f && r3_dot(n, wo) > 0.0f);
     return r3((m.kd.x * M_1_PI_F + m.ks.x * fs) * up, (m.kd.y * M_1_PI_F + m.ks.y * fs) * up,
               (m.kd.z * M_1_PI_F + m.ks.z * fs) * up);

@@ -3,8 +3,8 @@
 
    Input, per texel (vsgl_cl/pyramid.py packs it from the Embree RSM), VPL_STRIDE float4:
      (y, A_p) (n_p, alpha) (w_l, separable) (P_d, 0) (P_s, 0)
-   Output, per pyramid texel, MOMENT_STRIDE float4 of *sums* over the texel's block:
-     (P_d, Q_d) (P_s, Q_s) (D_d, 0) (D_s, 0) (Y_d, 0) (Y_s, 0)
+   Output, per pyramid texel, MOMENT_STRIDE float4 of *sums* over the texel's block (moments.h):
+     (P_d, Q_d) (D_d, 0) (Y_d, 0) | (P_s, Q_s) (D_s, 0) (Y_s, 0)
    with weights w_d = P_d.r + P_d.g + P_d.b (and w_s), positions y - o relative to the face's
    local origin o, Y = w (y - o), Q = w (|y - o|^2 + A_p/6) and D = w r xi (§3.1). A_p/6 is the
    trace of a square footprint's covariance (2 x A_p/12), so a single texel's VSGL has the
@@ -12,9 +12,9 @@
    f, level l, row y, column x at f * face_stride + level_offset(l) + y * (N >> l) + x. */
 #include "common.h"
 #include "sg.h"
+#include "moments.h"
 
 #define VPL_STRIDE 5
-#define MOMENT_STRIDE 6
 
 /* Specular VPL lobe (§2.4): axis reflect(-w_i, m) about the dominant visible normal m
    (Dupuy & Benyoub 2023), sharpness (2/alpha^2 - 2) m_z / (4 |w_i.m|), both capped at 2^41. */
@@ -45,17 +45,21 @@ __kernel void rsm_moments(int texels_per_face, int face_stride, __global const f
     float3 pd = v[3].xyz, ps = v[4].xyz;
     float wd = pd.x + pd.y + pd.z, ws = ps.x + ps.y + ps.z;
     float q = dot(y, y) + area * (1.0f / 6.0f);
+    __global float4 *o = pyramid + MOMENT_STRIDE * (f * face_stride + t);
+#if HAVE_DIFFUSE_LOBES
+    o[DIFFUSE_BASE] = (float4)(pd, wd * q);
+    o[DIFFUSE_BASE + 1] = (float4)(wd * SG_LAMBERT_AXIS_LENGTH * n, 0.0f);
+    o[DIFFUSE_BASE + 2] = (float4)(wd * y, 0.0f);
+#endif
+#if HAVE_SPECULAR_LOBES
     float3 axis;
     float lam;
     specular_lobe(n, wl, alpha, &axis, &lam);
     float rs = vmf_sharpness_to_axis_length(lam);
-    __global float4 *o = pyramid + MOMENT_STRIDE * (f * face_stride + t);
-    o[0] = (float4)(pd, wd * q);
-    o[1] = (float4)(ps, ws * q);
-    o[2] = (float4)(wd * SG_LAMBERT_AXIS_LENGTH * n, 0.0f);
-    o[3] = (float4)(ws * rs * axis, 0.0f);
-    o[4] = (float4)(wd * y, 0.0f);
-    o[5] = (float4)(ws * y, 0.0f);
+    o[SPECULAR_BASE] = (float4)(ps, ws * q);
+    o[SPECULAR_BASE + 1] = (float4)(ws * rs * axis, 0.0f);
+    o[SPECULAR_BASE + 2] = (float4)(ws * y, 0.0f);
+#endif
 }
 
 /* One level down: each output texel is the sum of its 2x2 children (sums stay linear, §3.2). */

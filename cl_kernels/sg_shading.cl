@@ -14,9 +14,6 @@
 #ifndef GLOSSY_METHOD
 #define GLOSSY_METHOD 0
 #endif
-#ifndef HAVE_GLOSSY_RECEIVERS
-#define HAVE_GLOSSY_RECEIVERS 1
-#endif
 #ifndef HAVE_DIFFUSE_LOBES
 #define HAVE_DIFFUSE_LOBES 1
 #endif
@@ -71,5 +68,7 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
     }
     real ok = select((real)0.0f, (real)1.0f, m.valid);
     r3_store(r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok), i, npix, out_diffuse);
+#if HAVE_GLOSSY_RECEIVERS   /* otherwise out_glossy is NULL: the AOV is not allocated */
     r3_store(r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok), i, npix, out_glossy);
+#endif
 }

@@ -10,6 +10,10 @@
 #include "common.h"
 #include "ggx.h"
 
+#ifndef HAVE_SPECULAR_LOBES
+#define HAVE_SPECULAR_LOBES 1
+#endif
+
 #define VPL_STRIDE 5
 
 __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulate,
@@ -34,21 +38,27 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
         if (visibility) g *= VLOAD_UCHAR(i, vis + (size_t)(p - p0) * npix);
         real3 wback = r3_neg(w);
         real cos_p = fmax(r3_dot(r3s(np.xyz), wback), 0.0f);
+#if HAVE_SPECULAR_LOBES
         real fsp = ggx_specular(r3s(np.xyz), r3s(wl.xyz), wback, (real)fmax(np.w, ALPHA_MIN),
                                 (rmask)(wl.w > 0.5f ? -1 : 0));
+#else
+        real fsp = 0.0f;
+#endif
         real ed = cos_p * M_1_PI_F * g, es = cos_p * fsp * g;    /* I_p(-w) / (P) x cos / d^2 */
         real3 e = r3(pd.x * ed + ps.x * es, pd.y * ed + ps.y * es, pd.z * ed + ps.z * es);
-        real fr = ggx_specular(n, w, wo, m.alpha, m.separable);
         sum_d = r3_add(sum_d, r3(e.x * M_1_PI_F, e.y * M_1_PI_F, e.z * M_1_PI_F));
+#if HAVE_GLOSSY_RECEIVERS
+        real fr = ggx_specular(n, w, wo, m.alpha, m.separable);
         sum_s = r3_add(sum_s, r3(e.x * fr, e.y * fr, e.z * fr));
+#endif
     }
     real ok = select((real)0.0f, (real)1.0f, m.valid);
     real3 d = r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok);
     real3 s = r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok);
-    if (accumulate) {
-        d = r3_add(d, r3_load(i, npix, out_diffuse));
-        s = r3_add(s, r3_load(i, npix, out_glossy));
-    }
+    if (accumulate) d = r3_add(d, r3_load(i, npix, out_diffuse));
     r3_store(d, i, npix, out_diffuse);
+#if HAVE_GLOSSY_RECEIVERS   /* otherwise out_glossy is NULL: the AOV is not allocated */
+    if (accumulate) s = r3_add(s, r3_load(i, npix, out_glossy));
     r3_store(s, i, npix, out_glossy);
+#endif
 }

@@ -5,8 +5,8 @@
    the lobe axes being the directions light leaves in, c the peak intensity [W/sr]. */
 #include "common.h"
 #include "sg.h"
+#include "moments.h"
 
-#define MOMENT_STRIDE 6
 #define VSGL_STRIDE 5
 #define PART_DIFFUSE 1
 #define PART_SPECULAR 2
@@ -27,11 +27,26 @@ inline moments mix_moments(moments a, moments b, float sa, float sb) {
     return a;
 }
 
+/* One lobe kind's block of a record, as (P, Q) (D, 0) (Y, 0); zeros if compiled out. */
+inline float4 lobe_slot(moments r, int lobe, int k) {
+    if (!lobe_present(lobe)) return (float4)(0.0f);
+    return r.m[lobe_base(lobe) + k];
+}
+
+inline float lobe_weight(moments r, int lobe) {
+    float4 p = lobe_slot(r, lobe, 0);
+    return p.x + p.y + p.z;
+}
+
 inline float moment_weight(moments r, int parts) {
-    float w = 0.0f;
-    if (parts & PART_DIFFUSE) w += r.m[0].x + r.m[0].y + r.m[0].z;
-    if (parts & PART_SPECULAR) w += r.m[1].x + r.m[1].y + r.m[1].z;
-    return w;
+    return ((parts & PART_DIFFUSE) ? lobe_weight(r, LOBE_DIFFUSE) : 0.0f) +
+           ((parts & PART_SPECULAR) ? lobe_weight(r, LOBE_SPECULAR) : 0.0f);
+}
+
+/* The same for a record in global memory (the pyramid descent reads only weights). */
+inline float texel_weight(__global const float4 *rec, int parts) {
+    return ((parts & PART_DIFFUSE) ? record_weight(rec, LOBE_DIFFUSE) : 0.0f) +
+           ((parts & PART_SPECULAR) ? record_weight(rec, LOBE_SPECULAR) : 0.0f);
 }
 
 /* One lobe from its summed direction moment (§3.3): axis, Banerjee sharpness, and the peak
@@ -52,18 +67,23 @@ inline void write_lobe(float3 dir_moment, float3 flux, float scale, __global flo
    position Gaussian from the weights of the lobes in `parts`, positions relative to `origin`
    (§3.5). `scale` multiplies the flux (1 for mip and two-VSGL, the FIS estimator otherwise). */
 inline void write_vsgl(moments r, float3 origin, float scale, int parts, __global float4 *out) {
-    float wd = r.m[0].x + r.m[0].y + r.m[0].z, ws = r.m[1].x + r.m[1].y + r.m[1].z;
     float w = 0.0f, q = 0.0f;
     float3 y = (float3)(0.0f);
-    if (parts & PART_DIFFUSE) { w += wd; q += r.m[0].w; y += r.m[4].xyz; }
-    if (parts & PART_SPECULAR) { w += ws; q += r.m[1].w; y += r.m[5].xyz; }
+    for (int lobe = LOBE_DIFFUSE; lobe <= LOBE_SPECULAR; ++lobe) {
+        if (!(parts & (1 << lobe))) continue;
+        w += lobe_weight(r, lobe);
+        q += lobe_slot(r, lobe, 0).w;
+        y += lobe_slot(r, lobe, 2).xyz;
+    }
     float inv = 1.0f / fmax(w, FLT_MIN);
     float3 mu = y * inv;
     float var = fmax(0.5f * (q * inv - dot(mu, mu)), 0.0f);
     out[0] = (float4)(origin + mu, w > 0.0f ? var : 0.0f);
     float3 zero = (float3)(0.0f);
-    write_lobe(r.m[2].xyz, (parts & PART_DIFFUSE) ? r.m[0].xyz : zero, scale, out + 1);
-    write_lobe(r.m[3].xyz, (parts & PART_SPECULAR) ? r.m[1].xyz : zero, scale, out + 3);
+    write_lobe(lobe_slot(r, LOBE_DIFFUSE, 1).xyz, (parts & PART_DIFFUSE) ? lobe_slot(r, LOBE_DIFFUSE, 0).xyz : zero,
+               scale, out + 1);
+    write_lobe(lobe_slot(r, LOBE_SPECULAR, 1).xyz, (parts & PART_SPECULAR) ? lobe_slot(r, LOBE_SPECULAR, 0).xyz : zero,
+               scale, out + 3);
 }
 
 /* "mip": every texel of one level is a VSGL (§3.2). */
@@ -146,15 +166,8 @@ __kernel void generate_fis(int count, int mode, int levels, int nfaces, int face
         int cx = 2 * px, cy = 2 * py;
         __global const float4 *row0 = pyr + MOMENT_STRIDE * (base + level_offsets[l] + cy * n + cx);
         __global const float4 *row1 = row0 + MOMENT_STRIDE * n;
-        float w00 = 0.0f, w01 = 0.0f, w10 = 0.0f, w11 = 0.0f;
-        if (parts & PART_DIFFUSE) {
-            w00 += row0[0].x + row0[0].y + row0[0].z; w01 += row0[MOMENT_STRIDE].x + row0[MOMENT_STRIDE].y + row0[MOMENT_STRIDE].z;
-            w10 += row1[0].x + row1[0].y + row1[0].z; w11 += row1[MOMENT_STRIDE].x + row1[MOMENT_STRIDE].y + row1[MOMENT_STRIDE].z;
-        }
-        if (parts & PART_SPECULAR) {
-            w00 += row0[1].x + row0[1].y + row0[1].z; w01 += row0[MOMENT_STRIDE + 1].x + row0[MOMENT_STRIDE + 1].y + row0[MOMENT_STRIDE + 1].z;
-            w10 += row1[1].x + row1[1].y + row1[1].z; w11 += row1[MOMENT_STRIDE + 1].x + row1[MOMENT_STRIDE + 1].y + row1[MOMENT_STRIDE + 1].z;
-        }
+        float w00 = texel_weight(row0, parts), w01 = texel_weight(row0 + MOMENT_STRIDE, parts);
+        float w10 = texel_weight(row1, parts), w11 = texel_weight(row1 + MOMENT_STRIDE, parts);
         int r = warp_choice(w00 + w01, w10 + w11, &uy);
         int c = r ? warp_choice(w10, w11, &ux) : warp_choice(w00, w01, &ux);
         px = cx + c;

@@ -149,7 +149,10 @@ class Runtime:
         self.fast_math = fast_math
         self._programs = {}
         self._kernels = {}
-        self.events = []   # (stage, event) since the last collect_timings()
+        self._kernel_info = {}
+        self.events = []       # (stage, event) since the last collect_timings()
+        self.launches = []     # (stage, program, kernel name, defines) of every enqueue, for tests
+        self.allocations = []  # bytes of every device buffer allocated, for tests
 
     def program(self, name: str, defines: dict | None = None):
         """Build (once) cl_kernels/<name>.cl with -D defines and -I cl_kernels."""
@@ -180,7 +183,9 @@ class Runtime:
         """A kernel object of a built program, retrieved once and reused."""
         key = (program, name, tuple(sorted({"VW": self.vw, **(defines or {})}.items())))
         if key not in self._kernels:
-            self._kernels[key] = cl.Kernel(self.program(program, defines), name)
+            k = cl.Kernel(self.program(program, defines), name)
+            self._kernels[key] = k
+            self._kernel_info[id(k)] = (program, name, dict(key[2]))
         return self._kernels[key]
 
     def run(self, stage: str, kernel, global_size, local_size, *args):
@@ -191,11 +196,13 @@ class Runtime:
             raise DeviceError(f"{stage}: out of device memory ({e}); lower the resolution or "
                               "rsm_resolution") from None
         self.events.append((stage, ev))
+        self.launches.append((stage, *self._kernel_info.get(id(kernel), ("?", "?", {}))))
         return ev
 
     def buffer(self, array: np.ndarray | None = None, nbytes: int | None = None, write: bool = False):
         """A device buffer copied from `array` (read-only) or an uninitialised one of `nbytes`."""
         mf = cl.mem_flags
+        self.allocations.append(int(np.asarray(array).nbytes if array is not None else nbytes))
         try:
             if array is not None:
                 a = np.ascontiguousarray(array)

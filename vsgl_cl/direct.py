@@ -35,7 +35,8 @@ def pack_materials(scene: Scene) -> np.ndarray:
     return out.reshape(-1, 4)
 
 
-def render_direct(rt, gb: dict, lights_buf, materials_buf, nlights: int, visibility: np.ndarray):
+def render_direct(rt, gb: dict, lights_buf, materials_buf, nlights: int, visibility: np.ndarray,
+                  defines: dict | None = None):
     """Enqueue the direct-light kernel over the uploaded G-buffer `gb` (SoA planes of gb["npad"]
     floats); returns the output buffer (3 SoA planes on the device)."""
     npix = gb["npad"]
@@ -43,6 +44,6 @@ def render_direct(rt, gb: dict, lights_buf, materials_buf, nlights: int, visibil
     vis[:, : gb["npix"]] = np.asarray(visibility, np.float32).reshape(nlights, -1)
     vis = rt.buffer(vis)
     out = rt.buffer(nbytes=npix * 12)
-    rt.run("direct", rt.kernel("direct", "direct_light"), (npix // rt.vw,), None, np.int32(npix), np.int32(nlights),
+    rt.run("direct", rt.kernel("direct", "direct_light", defines), (npix // rt.vw,), None, np.int32(npix), np.int32(nlights),
            gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, lights_buf, vis, out)
     return out

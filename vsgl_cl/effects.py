@@ -22,6 +22,11 @@ class Effects:
     ran: tuple = ()          # stages that ran in the last frame
     skipped: tuple = ()      # effects compiled out or stages not run, with the reason
 
+    def defines(self) -> dict:
+        """The -D switches of the kernels (1 keeps a path, 0 compiles it out)."""
+        return {"HAVE_GLOSSY_RECEIVERS": int(self.glossy_receivers), "HAVE_DIFFUSE_LOBES": int(self.diffuse_lobes),
+                "HAVE_SPECULAR_LOBES": int(self.specular_lobes)}
+
     def summary(self) -> str:
         on = [k for k in ("glossy_receivers", "specular_lobes", "diffuse_lobes", "indirect") if getattr(self, k)]
         s = f"effects ({self.mode}): {', '.join(on) or 'none'}; lights: {', '.join(self.light_kinds)}"

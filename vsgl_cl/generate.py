@@ -107,24 +107,25 @@ def mip_level_for(count: int, resolution: int, nfaces: int) -> int:
 def generate(rt, pyr: Pyramid, vpls: VPLs, mode: str, count: int, parts: int = 3):
     """Enqueue VSGL generation; returns (device buffer of K records, K)."""
     f = pyr.nfaces
+    kd = {"VW": 1, **pyr.defines}
     if mode == "mip":
         level = mip_level_for(count, pyr.resolution, f)
         n = pyr.level_size(level)
         k = f * n * n
         out = rt.buffer(nbytes=k * VSGL_STRIDE * 16)
-        rt.run("vsgl_generate", rt.kernel("vsgl_generate", "generate_mip", {"VW": 1}), (k,), None,
+        rt.run("vsgl_generate", rt.kernel("vsgl_generate", "generate_mip", kd), (k,), None,
                np.int32(n), np.int32(pyr.face_stride), np.int32(pyr.offsets[level]), np.int32(parts),
                pyr.buffer, vpls.origins, out)
     elif mode == "two":
         k = 2 * len(vpls.light_faces)
         out = rt.buffer(nbytes=k * VSGL_STRIDE * 16)
-        rt.run("vsgl_generate", rt.kernel("vsgl_generate", "generate_two", {"VW": 1}), (k,), None,
+        rt.run("vsgl_generate", rt.kernel("vsgl_generate", "generate_two", kd), (k,), None,
                np.int32(pyr.face_stride), np.int32(pyr.offsets[-1]), rt.buffer(vpls.light_faces.reshape(-1)),
                pyr.buffer, vpls.origins, out)
     elif mode in ("fis", "modified_fis"):
         k = int(count)
         out = rt.buffer(nbytes=k * VSGL_STRIDE * 16)
-        rt.run("vsgl_generate", rt.kernel("vsgl_generate", "generate_fis", {"VW": 1}), (k,), None,
+        rt.run("vsgl_generate", rt.kernel("vsgl_generate", "generate_fis", kd), (k,), None,
                np.int32(k), np.int32(mode == "modified_fis"), np.int32(pyr.levels), np.int32(f),
                np.int32(pyr.face_stride), pyr.offsets_buffer, np.int32(parts), pyr.buffer, vpls.origins, out)
     else:

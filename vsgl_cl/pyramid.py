@@ -10,9 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 VPL_STRIDE = 5      # float4 per VPL record (rsm_mip.cl)
-MOMENT_STRIDE = 6   # float4 per moment record (rsm_mip.cl)
-MOMENT_FIELDS = ("flux_diffuse", "q_diffuse", "flux_specular", "q_specular", "dir_diffuse", "dir_specular",
-                 "pos_diffuse", "pos_specular")
+MOMENT_BLOCK = 3    # float4 per lobe kind in a moment record (moments.h)
 
 
 @dataclass
@@ -63,6 +61,7 @@ def upload_vpls(rt, scene, rsms) -> VPLs:
 @dataclass
 class Pyramid:
     buffer: object
+    defines: dict            # HAVE_DIFFUSE_LOBES / HAVE_SPECULAR_LOBES of its layout (moments.h)
     resolution: int
     levels: int              # L + 1 for N = 2^L
     nfaces: int
@@ -73,32 +72,53 @@ class Pyramid:
     def level_size(self, level: int) -> int:
         return self.resolution >> level
 
+    @property
+    def lobes(self) -> tuple:
+        return tuple(k for k in ("diffuse", "specular") if self.defines[f"HAVE_{k.upper()}_LOBES"])
+
+    @property
+    def stride(self) -> int:
+        return MOMENT_BLOCK * len(self.lobes)
+
 
 def level_offsets(n: int) -> np.ndarray:
     sizes = [(n >> l) ** 2 for l in range(int(np.log2(n)) + 1)]
     return np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32), int(sum(sizes))
 
 
-def build_pyramid(rt, vpls: VPLs) -> Pyramid:
-    """Level-0 moments of every texel, then 2x2 sums down to 1x1 (one launch per level)."""
+def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
+    """Level-0 moments of every texel, then 2x2 sums down to 1x1 (one launch per level). Only
+    the lobe kinds in `lobes` get pyramid channels (vsgl_cl.effects)."""
     n, f = vpls.resolution, vpls.nfaces
+    defines = {"HAVE_DIFFUSE_LOBES": int("diffuse" in lobes), "HAVE_SPECULAR_LOBES": int("specular" in lobes)}
+    if not any(defines.values()):
+        raise ValueError("lobes: a moment pyramid needs 'diffuse' and/or 'specular'")
     offs, stride = level_offsets(n)
-    buf = rt.buffer(nbytes=f * stride * MOMENT_STRIDE * 16)
-    rt.run("mip_moments", rt.kernel("rsm_mip", "rsm_moments", {"VW": 1}), (n * n, f), None,
+    words = MOMENT_BLOCK * sum(defines.values())
+    buf = rt.buffer(nbytes=f * stride * words * 16)
+    kd = {"VW": 1, **defines}
+    rt.run("mip_moments", rt.kernel("rsm_mip", "rsm_moments", kd), (n * n, f), None,
            np.int32(n * n), np.int32(stride), vpls.buffer, vpls.origins, buf)
-    reduce = rt.kernel("rsm_mip", "mip_reduce", {"VW": 1})
+    reduce = rt.kernel("rsm_mip", "mip_reduce", kd)
     for l in range(1, len(offs)):
         m = n >> l
         rt.run("mip_reduce", reduce, (m, m, f), None, np.int32(m), np.int32(stride),
                np.int32(offs[l - 1]), np.int32(offs[l]), buf)
-    return Pyramid(buf, n, len(offs), f, stride, offs, rt.buffer(offs))
+    return Pyramid(buf, defines, n, len(offs), f, stride, offs, rt.buffer(offs))
 
 
 def read_level(rt, pyr: Pyramid, level: int) -> dict:
-    """The moment sums of one level as a dict of (F, n, n, k) float32 arrays (for tests)."""
-    raw = rt.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, MOMENT_STRIDE, 4))
+    """The moment sums of one level as a dict of (F, n, n, k) float32 arrays (for tests); lobe
+    kinds without channels read as zeros."""
+    raw = rt.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, pyr.stride, 4))
     m = pyr.level_size(level)
-    a = raw[:, pyr.offsets[level]: pyr.offsets[level] + m * m].reshape(pyr.nfaces, m, m, MOMENT_STRIDE, 4)
-    return {"flux_diffuse": a[..., 0, :3], "q_diffuse": a[..., 0, 3], "flux_specular": a[..., 1, :3],
-            "q_specular": a[..., 1, 3], "dir_diffuse": a[..., 2, :3], "dir_specular": a[..., 3, :3],
-            "pos_diffuse": a[..., 4, :3], "pos_specular": a[..., 5, :3]}
+    a = raw[:, pyr.offsets[level]: pyr.offsets[level] + m * m].reshape(pyr.nfaces, m, m, pyr.stride, 4)
+    out = {}
+    for lobe in ("diffuse", "specular"):
+        if lobe in pyr.lobes:
+            b = a[..., MOMENT_BLOCK * pyr.lobes.index(lobe):, :]
+        else:
+            b = np.zeros(a.shape[:3] + (MOMENT_BLOCK, 4), np.float32)
+        out.update({f"flux_{lobe}": b[..., 0, :3], f"q_{lobe}": b[..., 0, 3], f"dir_{lobe}": b[..., 1, :3],
+                    f"pos_{lobe}": b[..., 2, :3]})
+    return out

@@ -55,7 +55,8 @@ class Renderer:
         h, w = gbuf.material.shape
         gb = self._upload_gbuffer(gbuf)
         lights = rt.buffer(direct.pack_lights(scene, self.tracer.origin))
-        out = direct.render_direct(rt, gb, lights, self._materials, len(scene.lights), vis)
+        glossy = {"HAVE_GLOSSY_RECEIVERS": int(self.effects.glossy_receivers)}
+        out = direct.render_direct(rt, gb, lights, self._materials, len(scene.lights), vis, glossy)
         ran, skipped, vsgls = ["embree_gbuffer", "embree_shadow", "direct"], [], None
         ind = None
         if method == "direct":
@@ -69,27 +70,30 @@ class Renderer:
             vpls = pyramid.upload_vpls(rt, scene, rsms)
             ran.append("embree_rsm")
             if method == "vsgl":
-                pyr = pyramid.build_pyramid(rt, vpls)
+                lobes = tuple(k for k in ("diffuse", "specular") if getattr(self.effects, f"{k}_lobes"))
+                pyr = pyramid.build_pyramid(rt, vpls, lobes)
                 parts = int(self.effects.diffuse_lobes) | (2 * int(self.effects.specular_lobes))
                 buf, k = generate.generate(rt, pyr, vpls, opts["vsgl_sampling"], opts["vsgl_count"], parts)
                 ind = shading.shade(rt, gb, self._materials, buf, k, shading.shading_defines(opts, self.effects))
                 vsgls = generate.read_vsgls(rt, buf, k, self.tracer.origin)
                 ran += ["mip_moments", "mip_reduce", "vsgl_generate", "sg_shading"]
             elif method == "vpl":
-                ind = vpl.gather(rt, gb, self._materials, vpls)
+                ind = vpl.gather(rt, gb, self._materials, vpls, defines=self.effects.defines())
                 ran.append("vpl_gather")
             else:
                 t3 = time.perf_counter()
                 pts = np.concatenate([r.position.reshape(-1, 3) for r in rsms]).astype(np.float64) + self.tracer.origin
                 nrm = np.concatenate([r.normal.reshape(-1, 3) for r in rsms]).astype(np.float64)
                 lit = np.concatenate([(r.flux_diffuse + r.flux_specular).reshape(-1, 3).sum(1) > 0 for r in rsms])
-                ind = vpl.gather(rt, gb, self._materials, vpls, (self.tracer, gbuf, pts, nrm, lit))
+                ind = vpl.gather(rt, gb, self._materials, vpls, (self.tracer, gbuf, pts, nrm, lit),
+                                 defines=self.effects.defines())
                 timings["embree_vpl_visibility"] = (time.perf_counter() - t3) * 1e3
                 ran += ["embree_vpl_visibility", "vpl_gather"]
         read = lambda b: rt.unsoa(rt.read(b, (3 * gb["npad"],)), h * w).reshape(h, w, 3)
         img_direct = read(out)
         zero = np.zeros_like(img_direct)
-        ind_d, ind_s = (read(ind[0]), read(ind[1])) if ind is not None else (zero, zero)
+        ind_d = read(ind[0]) if ind is not None else zero
+        ind_s = read(ind[1]) if ind is not None and ind[1] is not None else zero
         timings.update(rt.collect_timings())
         timings["total"] = (time.perf_counter() - t0) * 1e3
         indirect = ind_d + ind_s

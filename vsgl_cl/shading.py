@@ -12,15 +12,16 @@ def shading_defines(options: dict, effects=None) -> dict:
     d = {"DIFFUSE_METHOD": DIFFUSE_CODES[options["diffuse_method"]],
          "GLOSSY_METHOD": GLOSSY_CODES[options["glossy_method"]]}
     if effects is not None:
-        d.update(HAVE_GLOSSY_RECEIVERS=int(effects.glossy_receivers), HAVE_DIFFUSE_LOBES=int(effects.diffuse_lobes),
-                 HAVE_SPECULAR_LOBES=int(effects.specular_lobes))
+        d.update(effects.defines())
     return d
 
 
 def shade(rt, gb: dict, materials_buf, vsgl_buf, k: int, defines: dict):
-    """Enqueue sg_shade over the uploaded G-buffer; returns (diffuse, glossy) SoA device buffers."""
+    """Enqueue sg_shade over the uploaded G-buffer; returns (diffuse, glossy) SoA device buffers,
+    glossy None where glossy receivers are compiled out."""
     n = gb["npad"]
-    out_d, out_s = rt.buffer(nbytes=n * 12), rt.buffer(nbytes=n * 12)
+    out_d = rt.buffer(nbytes=n * 12)
+    out_s = rt.buffer(nbytes=n * 12) if defines.get("HAVE_GLOSSY_RECEIVERS", 1) else None
     rt.run("sg_shading", rt.kernel("sg_shading", "sg_shade", defines), (n // rt.vw,), None, np.int32(n),
            np.int32(k), gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vsgl_buf, out_d, out_s)
     return out_d, out_s

@@ -16,14 +16,17 @@ from .pyramid import VPLs
 VISIBILITY_PAIRS = 1 << 26
 
 
-def gather(rt, gb: dict, materials_buf, vpls: VPLs, visibility=None):
-    """Enqueue vpl_gather; returns (diffuse, glossy) SoA device buffers.
+def gather(rt, gb: dict, materials_buf, vpls: VPLs, visibility=None, defines: dict | None = None):
+    """Enqueue vpl_gather; returns (diffuse, glossy) SoA device buffers, glossy None where
+    glossy receivers are compiled out (`defines`, vsgl_cl.effects).
 
     visibility: None, or (tracer, gbuf, world positions (P,3), normals (P,3), active (P,) bool) of
     the VPLs, traced in chunks of VPLs so memory stays bounded; inactive (unlit) VPLs cost no ray."""
     n = gb["npad"]
-    out_d, out_s = rt.buffer(nbytes=n * 12), rt.buffer(nbytes=n * 12)
-    kernel = rt.kernel("vpl_gather", "vpl_gather")
+    defines = dict(defines or {})
+    out_d = rt.buffer(nbytes=n * 12)
+    out_s = rt.buffer(nbytes=n * 12) if defines.get("HAVE_GLOSSY_RECEIVERS", 1) else None
+    kernel = rt.kernel("vpl_gather", "vpl_gather", defines)
     args = (gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vpls.buffer)
     if visibility is None:
         rt.run("vpl_gather", kernel, (n // rt.vw,), None, np.int32(n), np.int32(0), np.int32(vpls.count),
