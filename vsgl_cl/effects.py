@@ -44,4 +44,14 @@ def analyze(scene: Scene, mode: str = "auto") -> Effects:
     kinds = tuple(sorted({PROJECTIONS[L.kind] for L in scene.lights}))
     if mode == "all":
         return Effects(True, True, True, True, kinds, mode)
-    return Effects(spec, spec, diff, powered and (spec or diff), kinds, mode)
+    skipped = []
+    if not spec:
+        skipped += ["glossy receivers: no material has k_s > 0", "specular lobes: no reflector has k_s > 0"]
+    if not diff:
+        skipped.append("diffuse lobes: no reflector has rho_d > 0")
+    indirect = powered and (spec or diff)
+    if not indirect:
+        skipped.append("indirect: " + ("no light has power" if not powered else "no surface reflects"))
+    missing = sorted(set(PROJECTIONS.values()) - set(kinds))
+    skipped += [f"{p} RSMs: no such light" for p in missing]
+    return Effects(spec, spec, diff, indirect, kinds, mode, skipped=tuple(skipped))

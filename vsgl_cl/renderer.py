@@ -62,7 +62,7 @@ class Renderer:
         if method == "direct":
             skipped.append("indirect: method 'direct' renders direct light only")
         elif not self.effects.indirect:
-            skipped.append("indirect: no light has power or no surface reflects")
+            pass   # the reason is already in effects.skipped
         else:
             t2 = time.perf_counter()
             rsms = raycast.render_rsms(scene, opts["rsm_resolution"], self.tracer)
