@@ -60,6 +60,17 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--effects", choices=("auto", "all"), default=None, help="specialise kernels to the scene (auto) or not")
     r.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     sub.add_parser("devices", help="list OpenCL devices", description="List OpenCL devices and their specs.")
+    b = sub.add_parser("bench", help="benchmarks (see EVALUATION.md)", description="Run a benchmark and write "
+                       "its table (Markdown) and data (JSON).")
+    bsub = b.add_subparsers(dest="bench", metavar="BENCH", parser_class=_Parser)
+    bsub.required = True
+    e = bsub.add_parser("effects", help="device time saved by specialising kernels to each scene",
+                        description="Time method vsgl with effects=auto and effects=all on every shipped scene.")
+    e.add_argument("scenes", nargs="*", help="scene files (default: every shipped scene)")
+    e.add_argument("--quick", action="store_true", help="RSM 32 and 3 runs (seconds, for a smoke test)")
+    e.add_argument("--out", default="bench/results/effects", help="output stem for .md and .json "
+                   "(default: bench/results/effects)")
+    e.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     return p
 
 
@@ -115,13 +126,29 @@ def _devices(a) -> int:
     return 0
 
 
+def _bench(a) -> int:
+    from . import bench
+
+    if a.device:
+        os.environ["PYOPENCL_CTX"] = a.device
+    if a.bench == "effects":
+        res = bench.effects_bench(a.scenes or None, resolution=32 if a.quick else None, runs=3 if a.quick else 5,
+                                  progress=lambda r: print(f"  {r['scene']}: auto {r['auto_ms']:.1f} ms, "
+                                                           f"all {r['all_ms']:.1f} ms", flush=True))
+        md = bench.effects_markdown(res)
+        bench.write_results(a.out, res, md)
+        print(md)
+        print(f"wrote {a.out}.md and {a.out}.json")
+    return 0
+
+
 def main(argv=None) -> int:
     from .device import DeviceError
 
     parser = build_parser()
     try:
         a = parser.parse_args(argv)
-        return {"render": _render, "devices": _devices}[a.command](a)
+        return {"render": _render, "devices": _devices, "bench": _bench}[a.command](a)
     except (_UsageError, SceneError, ValueError, DeviceError) as e:
         msg = str(e).strip().splitlines()
         print(f"error: {msg[0] if msg else type(e).__name__}", file=sys.stderr)
