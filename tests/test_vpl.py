@@ -44,3 +44,20 @@ def test_vpl_visibility_casts_indirect_shadows(monkeypatch):
         with vsgl_cl.Renderer(d, rsm_resolution=16) as r:
             c = r.render("vpl_visibility")
     np.testing.assert_allclose(c.aovs["indirect"], b.aovs["indirect"], rtol=1e-5, atol=1e-9)
+
+
+def test_importance_sampled_vpl_subsets_are_unbiased_and_redrawn_each_frame():
+    d = _corner()
+    d["animation"] = {"frames": 3, "light": 0, "path": [[0, 1.8, 0.5], [0.01, 1.8, 0.5]]}
+    with vsgl_cl.Renderer(d, rsm_resolution=16) as r:
+        full = r.render("vpl").aovs["indirect"].sum()
+        e = {n: np.array([r.render("vpl", vpl_count=n, seed=s).aovs["indirect"].sum() / full for s in range(12)])
+             for n in (32, 512)}
+        a, b = r.render("vpl", vpl_count=64, seed=3), r.render("vpl", vpl_count=64, seed=3)
+        f0, f1 = r.render("vpl", vpl_count=64, frame=0), r.render("vpl", vpl_count=64, frame=1)
+    for n, x in e.items():
+        # unbiased: the mean of 12 draws is within 4 standard errors of the all-texel image
+        assert abs(x.mean() - 1) <= 4 * x.std(ddof=1) / np.sqrt(len(x)) + 1e-3, (n, x.mean(), x.std())
+    assert e[512].std() < e[32].std()                       # more VPLs, less noise
+    np.testing.assert_array_equal(a.image, b.image)        # a seed and frame fix the draw
+    assert not np.array_equal(f0.aovs["indirect"], f1.aovs["indirect"])   # re-drawn each frame

@@ -24,6 +24,7 @@ class VPLs:
     origins_host: np.ndarray
     light_faces: np.ndarray  # (L, 2) int32: first face and face count of each light
     total_flux: np.ndarray   # (2, 3) float64: reflected diffuse and specular flux of all texels
+    records: np.ndarray = None  # (count, 5, 4) float32 host copy of the records
 
 
 def pack_vpls(rsms) -> np.ndarray:
@@ -55,7 +56,7 @@ def upload_vpls(rt, scene, rsms) -> VPLs:
     total = np.array([sum(r.flux_diffuse.astype(np.float64).sum(axis=(0, 1)) for r in rsms),
                       sum(r.flux_specular.astype(np.float64).sum(axis=(0, 1)) for r in rsms)])
     return VPLs(rt.buffer(recs.reshape(-1, 4)), len(recs), rsms[0].resolution, len(rsms),
-                rt.buffer(origins), origins, np.array(faces, np.int32), total)
+                rt.buffer(origins), origins, np.array(faces, np.int32), total, recs)
 
 
 @dataclass

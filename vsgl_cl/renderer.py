@@ -78,6 +78,9 @@ class Renderer:
                 vsgls = generate.read_vsgls(rt, buf, k, self.tracer.origin)
                 ran += ["mip_moments", "mip_reduce", "vsgl_generate", "sg_shading"]
             elif method == "vpl":
+                if opts["vpl_count"] is not None:
+                    rng = np.random.default_rng([opts["seed"], 0 if frame is None else frame])
+                    vpls = vpl.importance_subset(rt, vpls, opts["vpl_count"], rng)
                 ind = vpl.gather(rt, gb, self._materials, vpls, defines=self.effects.defines())
                 ran.append("vpl_gather")
             else:

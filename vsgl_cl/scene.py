@@ -294,7 +294,7 @@ DEFAULT_OPTIONS = {
     "vsgl_sampling": "fis",
     "diffuse_method": "accurate",
     "glossy_method": "ndf_filtering",
-    "vpl_count": 1024,
+    "vpl_count": None,   # None: every RSM texel is a VPL; N: an importance-sampled subset
     "reference_spp": 256,
     "seed": 0,
     "fast_math": False,

@@ -16,6 +16,27 @@ from .pyramid import VPLs
 VISIBILITY_PAIRS = 1 << 26
 
 
+def importance_subset(rt, vpls: VPLs, count: int, rng: np.random.Generator) -> VPLs:
+    """`count` VPLs drawn with replacement with probability p ~ reflected flux, as real-time VPL
+    methods re-draw them each frame; each carries flux / (count p) and keeps its texel's footprint,
+    so the image is an unbiased estimate of the all-texel "vpl" image (spikes included: the
+    baseline is not clamped). No lit texel: no VPL."""
+    rec = vpls.records
+    w = rec[:, 3, :3].sum(1).astype(np.float64) + rec[:, 4, :3].sum(1)
+    total = w.sum()
+    if not total > 0:
+        pick, scale = np.zeros(0, np.int64), np.zeros(0)
+    else:
+        pick = rng.choice(len(w), size=count, p=w / total)
+        scale = total / (count * w[pick])
+    sub = rec[pick].copy()
+    sub[:, 3, :3] *= scale[:, None]
+    sub[:, 4, :3] *= scale[:, None]
+    flat = sub.reshape(-1, 4) if len(sub) else np.zeros((5, 4), np.float32)
+    return VPLs(rt.buffer(flat), len(sub), vpls.resolution, vpls.nfaces, vpls.origins, vpls.origins_host,
+                vpls.light_faces, vpls.total_flux, sub)
+
+
 def gather(rt, gb: dict, materials_buf, vpls: VPLs, visibility=None, defines: dict | None = None):
     """Enqueue vpl_gather; returns (diffuse, glossy) SoA device buffers, glossy None where
     glossy receivers are compiled out (`defines`, vsgl_cl.effects).

@@ -1,0 +1,312 @@
+"""The one-bounce path-traced reference (vsgl_cl/reference.py) against float64 quadratures
+written from the radiometry (EVALUATION.md "Ground truth"), independent of the library's kernels.
+
+Scenes are two parallel plates (a floor at y = 0 and a ceiling at y = 1) and a point light
+between them, seen through a few pixels: one-bounce light then reaches a camera hit x only from
+the other plate, whose outgoing radiance toward x is its direct light, with visibility 1. The
+quadratures are Gauss-Legendre over the other plate's area:
+    L(x) = int f(x; wi, v) L_y(y -> x) cos_x cos_y / r^2 dA_y,
+    L_y  = f(y) I cos_l / r_l^2   (rho/pi for a diffuse plate)."""
+import dataclasses
+import json
+import os
+
+import numpy as np
+import pytest
+
+import vsgl_cl
+from vsgl_cl import raycast, reference
+from oracles import ggx_brdf
+
+SCENES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
+ROOM_HALF = 3.0   # plates of 6 x 6 at distance 1: most bounce rays hit the other plate
+
+
+def _quad(origin, e1, e2, material):
+    return {"type": "quad", "origin": origin, "edge1": e1, "edge2": e2, "material": material}
+
+
+def _plates(half, materials, light_pos, intensity, camera):
+    return {"format": 1, "camera": camera, "materials": materials,
+            "lights": [{"type": "point", "position": list(light_pos), "intensity": [intensity] * 3}],
+            "objects": [_quad([-half, 0, -half], [0, 0, 2 * half], [2 * half, 0, 0], "floor"),
+                        _quad([-half, 1, -half], [2 * half, 0, 0], [0, 0, 2 * half], "ceiling")]}
+
+
+def _setup(d):
+    """-> (renderer, camera G-buffer, world positions, normals, view dirs (P, 3) float64)."""
+    r = vsgl_cl.Renderer(d)
+    gb = raycast.render_gbuffer(r.scene, r.tracer)
+    f = lambda a: a.reshape(-1, 3).astype(np.float64)
+    return r, gb, f(gb.position) + gb.frame_origin, f(gb.normal), f(gb.view_dir)
+
+
+def _plate_nodes(half, y, panels, order=4):
+    """Composite Gauss-Legendre nodes (P, 3) and weights (P,) on the square plate [-half, half]^2 at height y."""
+    g, w = np.polynomial.legendre.leggauss(order)
+    e = np.linspace(-half, half, panels + 1)
+    a, b = e[:-1, None], e[1:, None]
+    u = (0.5 * (a + b) + 0.5 * (b - a) * g).ravel()
+    wu = (0.5 * (b - a) * w).ravel()
+    X, Z = np.meshgrid(u, u)
+    return np.stack([X.ravel(), np.full(X.size, float(y)), Z.ravel()], 1), np.outer(wu, wu).ravel()
+
+
+def _ceiling_radiance(Y, rho, light, intensity):
+    """Direct radiance (P, 3) leaving the diffuse ceiling (normal -y) at Y, point light below it."""
+    dl = np.asarray(light) - Y
+    rl = np.linalg.norm(dl, axis=1)
+    return np.asarray(rho) / np.pi * (intensity * np.clip(-dl[:, 1], 0, None) / rl ** 3)[:, None]
+
+
+def _render(r, gb, spp, seed=0, **kw):
+    out = reference.render_reference(r, r.scene, gb, spp, seed=seed, **kw)
+    f = lambda k: out[k].reshape(-1, 3).astype(np.float64)
+    return f("indirect_diffuse"), f("indirect_glossy"), f("indirect_stderr")
+
+
+# --------------------------------------------------------------------------- 1. diffuse plates
+RHO_FLOOR, RHO_CEIL = np.array([0.7, 0.5, 0.3]), np.array([0.6, 0.6, 0.6])
+LIGHT_1, I_1 = np.array([0.2, 0.8, -0.1]), 2.0
+
+
+def _diffuse_expected(x, nodes):
+    """One-bounce radiance at ceiling points x from the lit diffuse floor (Gauss-Legendre, nodes^2)."""
+    g, w = np.polynomial.legendre.leggauss(nodes)
+    u, wu = ROOM_HALF * g, ROOM_HALF * w
+    X, Z = np.meshgrid(u, u)
+    Y = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
+    W = np.outer(wu, wu).ravel()
+    dl = LIGHT_1 - Y
+    rl = np.linalg.norm(dl, axis=1)
+    e_floor = I_1 * dl[:, 1] / rl ** 3            # irradiance on the floor, I cos_l / r_l^2
+    out = np.empty(len(x))
+    for i, xi in enumerate(x):
+        d = xi - Y
+        r2 = np.sum(d * d, 1)
+        out[i] = np.sum(W * e_floor * (d[:, 1] ** 2 / r2) / r2)   # cos_x cos_y = (h / r)^2
+    return out[:, None] * RHO_CEIL / np.pi * RHO_FLOOR / np.pi
+
+
+def test_diffuse_plates_converge_like_one_over_sqrt_spp():
+    cam = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [16, 16]}
+    d = _plates(ROOM_HALF, {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}},
+                LIGHT_1, I_1, cam)
+    r, gb, x, _, _ = _setup(d)
+    assert np.all(gb.material == 1), "every pixel must see the ceiling"
+    want = _diffuse_expected(x, 160)
+    # The integrand is smooth (r, r_l >= 0.2): Gauss-Legendre converges to rounding.
+    np.testing.assert_allclose(_diffuse_expected(x, 96), want, rtol=1e-9)
+    ladder = (16, 64, 256, 1024, 4096)
+    rms, last = [], None
+    for spp in ladder:
+        dif, glo, err = _render(r, gb, spp, seed=spp)
+        assert np.all(glo == 0), "no specular anywhere: the glossy AOV must be exactly 0"
+        rel = dif / want - 1
+        rms.append(np.sqrt(np.mean(rel ** 2)))
+        last = dif, err
+    ratios = np.array(rms[:-1]) / np.array(rms[1:])
+    slope = np.polyfit(np.log(ladder), np.log(rms), 1)[0]
+    # 1/sqrt(spp): a 4x spp step halves the RMS error. The RMS over 256 pixels fluctuates by
+    # ~5-10%, so each step may give 1.5..2.7 and the fitted slope -0.5 +- 0.1.
+    assert np.all((ratios > 1.5) & (ratios < 2.7)), (rms, ratios)
+    assert -0.6 < slope < -0.4, (rms, slope)
+    dif, err = last
+    # At 4096 spp one sample's relative spread is ~1 here, so a pixel's error is ~1.5% and the
+    # mean over 256 pixels has ~0.1% standard error: 1% for the image mean would be a >= 5 sigma bias.
+    mean_err = dif.mean() / want.mean() - 1
+    sem_mean = np.sqrt(np.sum(err[:, 0] ** 2)) / len(err) / want[:, 0].mean()
+    assert abs(mean_err) < 0.01, mean_err
+    assert abs(mean_err) < 4 * sem_mean, (mean_err, sem_mean)
+    # The reported standard errors are honest: z-scores have an RMS near 1 (0.8..1.25 for 256
+    # pixels) and none beyond 4 sigma. Channels are perfectly correlated (gray ceiling), use R.
+    z = (dif[:, 0] - want[:, 0]) / err[:, 0]
+    assert 0.8 < np.sqrt(np.mean(z ** 2)) < 1.25, z
+    assert np.abs(z).max() < 4.0, z
+    # Colour is carried through both bounces: the estimate's channel ratios are rho_floor's.
+    np.testing.assert_allclose(dif / dif[:, :1], np.broadcast_to(RHO_FLOOR / RHO_FLOOR[0], dif.shape), rtol=1e-5)
+
+
+# --------------------------------------------------------------------------- 2./3. glossy floor
+HALF_2 = 4.0
+RHO_2 = np.array([0.6, 0.6, 0.6])
+LIGHT_2, I_2 = np.array([0.05, 0.25, -1.3]), 2.0
+CAM_2 = {"position": [0, 0.8, 0.6], "look_at": [0, 0, -0.3], "fov_y_deg": 30, "resolution": [4, 4]}
+
+
+def _glossy_scene(kd, ks, roughness, smith="correlated"):
+    mats = {"floor": {"diffuse": list(kd), "specular": list(ks), "roughness": roughness, "smith": smith},
+            "ceiling": {"diffuse": RHO_2.tolist()}}
+    return _plates(HALF_2, mats, LIGHT_2, I_2, CAM_2)
+
+
+def _glossy_expected(x, n, v, kd, ks, roughness, smith, panels):
+    """Radiance (P, 3) reflected by the floor at x toward v from the lit diffuse ceiling, with the
+    float64 oracle BRDF: composite 4-point Gauss-Legendre, panels^2 panels over the ceiling."""
+    Y, W = _plate_nodes(HALF_2, 1.0, panels)
+    Lc = _ceiling_radiance(Y, RHO_2, LIGHT_2, I_2)
+    out = []
+    for xi, ni, vi in zip(x, n, v):
+        d = Y - xi
+        r2 = np.sum(d * d, 1)
+        wi = d / np.sqrt(r2)[:, None]
+        f = ggx_brdf(ni[None], wi, vi[None], kd, ks, roughness, smith)
+        geom = wi[:, 1] * wi[:, 1] / r2   # cos_x (n = +y) cos_y (ceiling normal -y) / r^2
+        out.append(np.sum((W * geom)[:, None] * f * Lc, 0))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("smith", ["correlated", "separable"])
+def test_glossy_plate_matches_oracle_quadrature(smith):
+    kd, ks, rough = np.array([0.06, 0.05, 0.04]), np.array([0.7, 0.6, 0.5]), 0.3
+    r, gb, x, n, v = _setup(_glossy_scene(kd, ks, rough, smith))
+    assert np.all(gb.material == 0), "every pixel must see the glossy floor"
+    want_s = _glossy_expected(x, n, v, 0 * kd, ks, rough, smith, 64)
+    want_d = _glossy_expected(x, n, v, kd, 0 * ks, rough, smith, 16)
+    if smith == "correlated":   # quadrature converged (lobe ~0.2 wide on the ceiling; panels 0.125)
+        np.testing.assert_allclose(_glossy_expected(x, n, v, 0 * kd, ks, rough, smith, 48), want_s, rtol=1e-4)
+    dif, glo, err = _render(r, gb, 16384, seed=7)
+    tot, want = dif + glo, want_d + want_s
+    # One sample's relative spread is ~1 (the strategy choice alone gives sqrt(p / (1 - p)) for
+    # the glossy part): ~0.8% relative standard error per pixel at 16384 spp. So: every pixel
+    # within 4 reported standard errors and 3%, and the image means of each AOV within 2%.
+    assert np.all(np.abs(tot - want) < 4 * err), (tot / want - 1, err / want)
+    assert np.all(np.abs(tot / want - 1) < 0.03), tot / want - 1
+    assert abs(glo.sum() / want_s.sum() - 1) < 0.02
+    assert abs(dif.sum() / want_d.sum() - 1) < 0.02
+    assert abs(tot.sum() / want.sum() - 1) < 0.01
+
+
+def _mirror_expected(x, v, ks):
+    """ks times the ceiling's direct radiance at the mirrored camera ray's hit (float64)."""
+    refl = v * np.array([-1.0, 1.0, -1.0])     # reflect(-v, n) for n = +y
+    y = x + refl * ((1.0 - x[:, 1]) / refl[:, 1])[:, None]
+    return np.asarray(ks) * _ceiling_radiance(y, RHO_2, LIGHT_2, I_2)
+
+
+@pytest.mark.parametrize("smith", ["correlated", "separable"])
+def test_near_mirror_reflects_the_mirrored_point(smith):
+    """roughness 0 (alpha = 2^-31, D up to 1.5e18): the specular weight is the analytic G2/G1 = 1
+    path; with rho_d = 0 every sample is a VNDF sample, so the estimate has no noise at all."""
+    ks = np.array([0.9, 0.8, 0.7])
+    r, gb, x, n, v = _setup(_glossy_scene([0, 0, 0], ks, 0.0, smith))
+    assert np.all(gb.material == 0)
+    dif, glo, err = _render(r, gb, 64, seed=3)
+    for a in (dif, glo, err):
+        assert np.all(np.isfinite(a)) and np.all(a >= 0)
+    assert np.all(dif == 0)
+    # float32 ray directions and positions move the mirrored point by ~1e-6; the direct kernel is
+    # float32 (~1e-6 relative): 1e-4.
+    np.testing.assert_allclose(glo, _mirror_expected(x, v, ks), rtol=1e-4)
+    assert np.all(err <= 1e-4 * glo)
+
+
+def test_near_mirror_with_diffuse_mixture():
+    """rho_d > 0: the strategy choice makes the glossy part Bernoulli(1 - p) / (1 - p) times the
+    mirror radiance (cosine samples essentially never hit the delta lobe): relative standard
+    deviation sqrt(p / (1 - p)) per sample."""
+    kd, ks = np.array([0.1, 0.1, 0.1]), np.array([0.8, 0.8, 0.8])
+    r, gb, x, n, v = _setup(_glossy_scene(kd, ks, 0.0))
+    spp = 1024
+    dif, glo, err = _render(r, gb, spp, seed=11)
+    for a in (dif, glo, err):
+        assert np.all(np.isfinite(a)) and np.all(a >= 0)
+    p = 0.1 / 0.9
+    sigma = np.sqrt(p / (1 - p) / spp)   # ~1.1%
+    ratio = glo / _mirror_expected(x, v, ks)
+    assert np.all(np.abs(ratio - 1) < 4.5 * sigma), ratio
+    # The diffuse part is the floor's rho_d/pi reflection of the ceiling (oracle quadrature).
+    want_d = _glossy_expected(x, n, v, kd, 0 * ks, 0.0, "correlated", 16)
+    assert abs(dif.sum() / want_d.sum() - 1) < 0.03
+
+
+def test_device_and_analytic_specular_weights_agree(monkeypatch):
+    """ALPHA_DEVICE_MIN switches the specular weight between the device BRDF (float32 f_s) and
+    the float64 D-cancelled form: at roughness 0.3 both are accurate and must agree to float32
+    rounding (same random numbers, same rays)."""
+    r, gb, *_ = _setup(_glossy_scene([0.2, 0.2, 0.2], [0.6, 0.5, 0.4], 0.3))
+    monkeypatch.setattr(reference, "ALPHA_DEVICE_MIN", 0.0)
+    d_dev, g_dev, _ = _render(r, gb, 64, seed=5)
+    monkeypatch.setattr(reference, "ALPHA_DEVICE_MIN", 2.0)
+    d_ana, g_ana, _ = _render(r, gb, 64, seed=5)
+    assert np.all(d_dev == d_ana)
+    np.testing.assert_allclose(g_dev, g_ana, rtol=1e-4)
+    assert g_dev.min() > 0
+
+
+# --------------------------------------------------------------------------- 4. determinism, noise, shipped scene
+def _small(name, res):
+    s = vsgl_cl.load_scene(os.path.join(SCENES, f"{name}.json"))
+    return dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=res, height=res))
+
+
+@pytest.fixture(scope="module")
+def cornell():
+    r = vsgl_cl.Renderer(_small("cornell_glossy", 32))
+    yield r, raycast.render_gbuffer(r.scene, r.tracer)
+    r.close()
+
+
+def test_seeded_and_independent_of_batching(cornell):
+    r, gb = cornell
+    run = lambda **kw: reference.render_reference(r, r.scene, gb, 12, **kw)
+    a, b = run(seed=3), run(seed=3)
+    for k in a:
+        assert a[k].shape == (32, 32, 3) and a[k].dtype == np.float32
+        assert np.array_equal(a[k], b[k]), k
+    c = run(seed=4)
+    assert not np.array_equal(a["indirect_diffuse"], c["indirect_diffuse"])
+    # Samples consume the Generator in (sample, pixel) order whatever the batch size; only the
+    # order of the float64 sums changes.
+    for batch in (1, 5):
+        e = run(seed=3, batch=batch)
+        for k in a:
+            np.testing.assert_allclose(e[k], a[k], rtol=1e-5, atol=1e-7, err_msg=f"{k}, batch={batch}")
+
+
+def test_stderr_shrinks_with_spp(cornell):
+    r, gb = cornell
+    lit = gb.material >= 0
+    s16 = reference.render_reference(r, r.scene, gb, 16, seed=1)["indirect_stderr"][lit]
+    s256 = reference.render_reference(r, r.scene, gb, 256, seed=2)["indirect_stderr"][lit]
+    ratio = s256.mean() / s16.mean()
+    # sqrt(16 / 256) = 0.25; 16-sample standard errors are themselves noisy (heavy tails).
+    assert 0.15 < ratio < 0.35, ratio
+
+
+@pytest.mark.parametrize("name,res,spp", [("cornell_glossy", 32, 16), ("mirror_floor", 16, 8),
+                                          ("caustic_ring", 16, 8), ("sun_room", 16, 8), ("flashlight", 16, 8)])
+def test_shipped_scene_is_finite(name, res, spp, cornell):
+    if name == "cornell_glossy":
+        r, gb = cornell
+    else:
+        r = vsgl_cl.Renderer(_small(name, res))
+        gb = raycast.render_gbuffer(r.scene, r.tracer)
+    out = reference.render_reference(r, r.scene, gb, spp, seed=0)
+    lit = gb.material >= 0
+    for k, a in out.items():
+        assert a.shape == (res, res, 3) and a.dtype == np.float32, k
+        assert np.all(np.isfinite(a)), k
+        assert np.all(a >= 0), k
+        assert np.all(a[~lit] == 0), k
+    assert out["indirect_diffuse"][lit].mean() > 0
+    if name == "cornell_glossy":
+        assert out["indirect_glossy"][lit].mean() > 0
+
+
+def test_animated_frame_and_spp_one(cornell):
+    r, gb = cornell
+    out = reference.render_reference(r, r.scene.animated(0), gb, 1, seed=0)
+    for a in out.values():
+        assert np.all(np.isfinite(a)) and np.all(a >= 0)
+    # One sample: no variance estimate; the placeholder is the sample's own magnitude.
+    tot = out["indirect_diffuse"] + out["indirect_glossy"]
+    np.testing.assert_allclose(out["indirect_stderr"], tot, rtol=1e-6, atol=1e-8)
+
+
+@pytest.mark.parametrize("kw,field", [({"spp": 0}, "spp"), ({"spp": 2.5}, "spp"), ({"spp": 4, "batch": 0}, "batch"),
+                                      ({"spp": 4, "seed": -1}, "seed")])
+def test_bad_arguments(kw, field, cornell):
+    r, gb = cornell
+    with pytest.raises(ValueError, match=field):
+        reference.render_reference(r, r.scene, gb, **kw)
