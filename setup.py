@@ -14,6 +14,7 @@ setup(
     install_requires=["numpy>=1.24", "pyopencl>=2024.1", "pocl-binary-distribution>=3.0",
                       "embreex>=4.3", "OpenEXR>=3.3", "Pillow>=10", "tqdm>=4.60",
                       "flip-evaluator>=1.7"],
-    extras_require={"test": ["pytest>=8", "scipy>=1.11", "hypothesis>=6.100"]},
+    extras_require={"test": ["pytest>=8", "scipy>=1.11", "hypothesis>=6.100", "matplotlib>=3.7"],
+                    "bench": ["matplotlib>=3.7"]},
     entry_points={"console_scripts": ["vsgl-cl=vsgl_cl.cli:main"]},
 )

@@ -116,3 +116,209 @@ def write_results(stem: str, result: dict, markdown: str):
     with atomic_path(stem + ".md") as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(markdown)
+
+
+# --------------------------------------------------------------------------- accuracy vs time
+def _config_rows(texels: int, quick: bool):
+    """(label, family, method, options) of the accuracy sweep (EVALUATION.md)."""
+    counts = (8, 64, 256) if quick else (2, 8, 32, 128, 512, 2048, 4096)
+    rows = [(f"vsgl fis N={n}", "vsgl fis", "vsgl", {"vsgl_sampling": "fis", "vsgl_count": n}) for n in counts]
+    for mode in ("mip", "modified_fis", "two"):
+        rows.append((f"vsgl {mode} N=256", f"vsgl {mode}", "vsgl", {"vsgl_sampling": mode, "vsgl_count": 256}))
+    rows.append(("vsgl fis N=256 sg_cosine", "vsgl methods", "vsgl", {"vsgl_count": 256, "diffuse_method": "sg_cosine"}))
+    rows.append(("vsgl fis N=256 asg", "vsgl methods", "vsgl", {"vsgl_count": 256, "glossy_method": "asg"}))
+    rows.append(("vsgl fis N=256 sg_cosine+asg", "vsgl methods", "vsgl",
+                 {"vsgl_count": 256, "diffuse_method": "sg_cosine", "glossy_method": "asg"}))
+    vcounts = (64, 256) if quick else (64, 256, 1024, 4096)
+    rows += [(f"vpl N={n}", "vpl", "vpl", {"vpl_count": n}) for n in vcounts if n < texels]
+    rows.append((f"vpl all {texels}", "vpl", "vpl", {}))
+    rows.append((f"vpl_visibility all {texels}", "vpl_visibility", "vpl_visibility", {}))
+    return rows
+
+
+def _pareto(points):
+    """Indices of the points not dominated in (time, error): lower is better in both."""
+    order = sorted(range(len(points)), key=lambda i: (points[i][0], points[i][1]))
+    front, best = [], float("inf")
+    for i in order:
+        if points[i][1] < best:
+            front.append(i)
+            best = points[i][1]
+    return front
+
+
+def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None, spp: int | None = None,
+                   runs: int = 5, frames: int | None = None, log=print) -> dict:
+    """The accuracy-versus-time table of one scene: every configuration timed (median of `runs`
+    warm renders) and scored against the path-traced reference; with an animation block, the
+    flicker index and spike rate of each method over `frames` frames."""
+    import copy
+    import json as _json
+
+    from . import metrics
+
+    with open(path, encoding="utf-8") as fh:
+        raw = _json.load(fh)
+    d = copy.deepcopy(raw)
+    res = resolution or (32 if quick else 64)
+    d["camera"]["resolution"] = [res, res]
+    base = os.path.dirname(os.path.abspath(path))
+    for o in d["objects"]:
+        if o["type"] == "mesh":
+            o["path"] = os.path.join(base, o["path"])
+    scene = load_scene(d)
+    spp = spp or (64 if quick else 1024)
+    rsm = 32 if quick else scene.render.get("rsm_resolution", 128)
+    texels = rsm * rsm * sum(6 if L.kind == "point" else 1 for L in scene.lights)
+    out = {"scene": scene.name, "resolution": res, "reference_spp": spp, "rsm_resolution": rsm, "runs": runs}
+    with Renderer(scene, rsm_resolution=rsm, reference_spp=spp) as r0:
+        out["environment"] = environment(r0)
+        log(f"{scene.name}: reference {res}x{res} at {spp} spp ...")
+        ref_frame = r0.render("reference", progress=True)
+    ref = ref_frame.aovs["indirect"].astype(np.float64)
+    m = float(ref.mean())
+    out["reference"] = {"ms": ref_frame.timings["reference"], "mean": m,
+                        "stderr_rel": float(np.sqrt(np.mean(ref_frame.aovs["indirect_stderr"].astype(np.float64) ** 2)) / m)}
+    renderers = {}
+
+    def renderer(rsm_res, fast):
+        key = (rsm_res, fast)
+        if key not in renderers:
+            renderers[key] = Renderer(scene, rsm_resolution=rsm_res, fast_math=fast)
+        return renderers[key]
+
+    configs = _config_rows(texels, quick)
+    for n in ((32, 64) if quick else (32, 64, 256)):
+        if n != rsm:
+            configs.append((f"vsgl fis N=256 rsm={n}", "vsgl rsm", "vsgl", {"vsgl_count": 256, "_rsm": n}))
+    configs.append(("vsgl fis N=256 fast_math", "vsgl fast_math", "vsgl", {"vsgl_count": 256, "_fast": True}))
+    rows = []
+    try:
+        for label, family, method, opts in configs:
+            opts = dict(opts)
+            rr = renderer(opts.pop("_rsm", rsm), opts.pop("_fast", False))
+            n_runs = 1 if method == "vpl_visibility" else runs
+            t, f = timed(rr, method, runs=n_runs, warmup=0 if method == "vpl_visibility" else 1, **opts)
+            img = f.aovs["indirect"].astype(np.float64)
+            bad = float(np.mean(~np.isfinite(img).all(axis=-1)))
+            if bad:   # measured, not hidden: e.g. fast_math breaking expm1/erfc (VSGL_MATH.md §7 #21)
+                score = {k: None for k in ("relmse", "rmse_rel", "energy", "spike_rate", "flip")}
+            else:
+                score = metrics.score(img, ref)
+            score["nonfinite_pixels"] = bad
+            row = {"label": label, "family": family, "method": method, "options": opts,
+                   "device_ms": t["device"], "total_ms": t["total"],
+                   "stages": {k: v for k, v in t.items() if k not in ("device", "total")}, **score}
+            rows.append(row)
+            log(f"  {label:32s} device {t['device']:9.2f} ms  " + (f"relmse {score['relmse']:.4f}  energy "
+                f"{score['energy']:.3f}" if not bad else f"{bad:.1%} of pixels NaN or Inf"))
+        ok = [i for i, r in enumerate(rows) if r["relmse"] is not None]
+        front = [ok[i] for i in _pareto([(rows[i]["device_ms"], rows[i]["relmse"]) for i in ok])]
+        for i, r in enumerate(rows):
+            r["pareto"] = i in front
+        out["rows"] = rows
+        if scene.animation is not None:
+            out["flicker"] = _flicker(scene, renderer(rsm, False), spp, frames or (3 if quick else 8), quick, log)
+    finally:
+        for rr in renderers.values():
+            rr.close()
+    return out
+
+
+def _flicker(scene, r, spp, frames, quick, log):
+    """EVALUATION.md temporal stability: frames t of the animation, each method vs the reference."""
+    from . import metrics
+
+    frames = min(frames, scene.animation.frames)
+    idx = np.linspace(0, scene.animation.frames - 1, frames).round().astype(int)
+    log(f"  flicker: {frames} frames, reference at {max(16, spp // 4)} spp ...")
+    refs = [r.render("reference", frame=int(i), reference_spp=max(16, spp // 4)).aovs["indirect"].astype(np.float64)
+            for i in idx]
+    cfg = [("vsgl fis N=32", "vsgl", {"vsgl_count": 32}), ("vsgl fis N=256", "vsgl", {"vsgl_count": 256}),
+           ("vsgl modified_fis N=256", "vsgl", {"vsgl_count": 256, "vsgl_sampling": "modified_fis"}),
+           ("vsgl two", "vsgl", {"vsgl_sampling": "two"}), ("vpl N=256", "vpl", {"vpl_count": 256}),
+           ("vpl N=1024", "vpl", {"vpl_count": 1024}), ("vpl all", "vpl", {})]
+    if not quick:
+        cfg.insert(2, ("vsgl fis N=1024", "vsgl", {"vsgl_count": 1024}))
+    rows = []
+    for label, method, opts in cfg:
+        imgs = [r.render(method, frame=int(i), **opts).aovs["indirect"].astype(np.float64) for i in idx]
+        imgs = [np.nan_to_num(x, nan=0.0, posinf=0.0) if not np.isfinite(x).all() else x for x in imgs]
+        rows.append({"label": label, "flicker_index": metrics.flicker_index(imgs, refs),
+                     "spike_rate": float(np.mean([metrics.spike_rate(a, b) for a, b in zip(imgs, refs)])),
+                     "relmse": float(np.mean([metrics.relmse(a, b) for a, b in zip(imgs, refs)]))})
+        log(f"    {label:28s} flicker {rows[-1]['flicker_index']:.4f}  spikes {rows[-1]['spike_rate']:.4f}")
+    ref_flicker = metrics.flicker_index(refs, [np.zeros_like(x) + x.mean() for x in refs])
+    return {"frames": [int(i) for i in idx], "reference_spp": max(16, spp // 4), "rows": rows,
+            "reference_change": ref_flicker}
+
+
+def accuracy_markdown(res: dict) -> str:
+    env, d = res["environment"], res["environment"]["device"]
+    ref = res["reference"]
+    lines = [f"# Accuracy versus time: {res['scene']}", "",
+             f"Device: {d['name']} ({d['platform_version']}; driver {d['driver_version']}), VW = {env['vector_width']}, "
+             f"{env['date']}. Image {res['resolution']}², RSM {res['rsm_resolution']}² per face. Reference: one-bounce "
+             f"path tracing at {res['reference_spp']} spp ({ref['ms'] / 1e3:.1f} s), RMS standard error "
+             f"{ref['stderr_rel']:.3%} of the mean. Indirect light only; metrics as defined in EVALUATION.md. Times: "
+             f"median of {res['runs']} warm renders; `device` = the profiled OpenCL stages, `total` includes Embree "
+             "(RSM, G-buffer, shadow and visibility rays). ★ = on the Pareto front of device time and relMSE.", "",
+             "| configuration | device ms | total ms | relMSE | rmse_rel | energy | spike rate | FLIP |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in res["rows"]:
+        star = " ★" if r["pareto"] else ""
+        if r["relmse"] is None:
+            lines.append(f"| {r['label']} | {r['device_ms']:.2f} | {r['total_ms']:.1f} | "
+                         f"{r['nonfinite_pixels']:.1%} of pixels NaN/Inf | | | | |")
+            continue
+        lines.append(f"| {r['label']}{star} | {r['device_ms']:.2f} | {r['total_ms']:.1f} | {r['relmse']:.4f} | "
+                     f"{r['rmse_rel']:.3f} | {r['energy']:.3f} | {r['spike_rate']:.4f} | {r['flip']:.3f} |")
+    fl = res.get("flicker")
+    if fl:
+        lines += ["", f"## Flicker ({len(fl['frames'])} frames of the animation, reference at {fl['reference_spp']} spp)", "",
+                  "Flicker index: mean over frames of mean(|ΔI − ΔR|)/m (0 when a method changes exactly as the truth "
+                  "does; the reference's own noise adds to every row). Spike rate and relMSE: averages over the frames.", "",
+                  "| method | flicker index | spike rate | relMSE |", "| --- | ---: | ---: | ---: |"]
+        for r in fl["rows"]:
+            lines.append(f"| {r['label']} | {r['flicker_index']:.4f} | {r['spike_rate']:.4f} | {r['relmse']:.4f} |")
+    return "\n".join(lines) + "\n"
+
+
+def accuracy_plot(res: dict, path: str):
+    """Error against device time, log-log, one curve per method family, the Pareto front marked."""
+    try:
+        import matplotlib
+    except ImportError as e:
+        raise RuntimeError("the accuracy plot needs matplotlib: pip install 'vsgl-cl[bench]'") from e
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+
+    fig, ax = plt.subplots(figsize=(7, 4.8), dpi=110)
+    fams = {}
+    for r in res["rows"]:
+        if r["relmse"] is not None:
+            fams.setdefault(r["family"], []).append(r)
+    for fam, rows in fams.items():
+        rows = sorted(rows, key=lambda r: r["device_ms"])
+        x = [max(r["device_ms"], 1e-3) for r in rows]
+        y = [max(r["relmse"], 1e-6) for r in rows]
+        ax.plot(x, y, "o-" if len(rows) > 1 else "o", label=fam, alpha=0.85)
+    front = sorted((r for r in res["rows"] if r["pareto"]), key=lambda r: r["device_ms"])
+    ax.plot([max(r["device_ms"], 1e-3) for r in front], [max(r["relmse"], 1e-6) for r in front], "k--", lw=1,
+            label="Pareto front")
+    ax.scatter([max(r["device_ms"], 1e-3) for r in front], [max(r["relmse"], 1e-6) for r in front], s=90,
+               facecolors="none", edgecolors="k")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("device time per frame (ms)")
+    ax.set_ylabel("relMSE of indirect light vs reference")
+    d = res["environment"]["device"]
+    ax.set_title(f"{res['scene']}: {d['name'][:40]}, {res['environment']['date']}", fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)

@@ -71,6 +71,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default="bench/results/effects", help="output stem for .md and .json "
                    "(default: bench/results/effects)")
     e.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
+    acc = bsub.add_parser("accuracy", help="accuracy versus time against the path-traced reference",
+                          description="Sweep VSGL count, sampling, RSM resolution, SG methods, fast_math and the "
+                                      "VPL baselines; time each and score it against the reference; with an "
+                                      "animation block, also flicker. Writes OUT/SCENE.md, .json and .png.")
+    acc.add_argument("scene", help="scene JSON file")
+    acc.add_argument("--quick", action="store_true", help="32^2 image, RSM 32, 64 spp, fewer configurations")
+    acc.add_argument("--res", type=_positive, default=None, help="image resolution (default 64, quick 32)")
+    acc.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel (default 1024)")
+    acc.add_argument("--frames", type=_positive, default=None, help="animation frames for flicker (default 8)")
+    acc.add_argument("--out", default="bench/results", help="output folder (default bench/results)")
+    acc.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     return p
 
 
@@ -97,7 +108,7 @@ def _render(a) -> int:
         except ValueError as e:
             raise ValueError(f"{_FLAGS[k]}: {str(e).split(': ', 1)[-1]}") from None
     with Renderer(scene, device=a.device, **opts) as r:
-        frame = r.render(a.method)
+        frame = r.render(a.method, progress=not a.quiet)
     frame.save(out, png=a.png)
     if not a.quiet:
         dev = frame.device
@@ -139,6 +150,19 @@ def _bench(a) -> int:
         bench.write_results(a.out, res, md)
         print(md)
         print(f"wrote {a.out}.md and {a.out}.json")
+    elif a.bench == "accuracy":
+        from .scene import load_scene
+
+        load_scene(a.scene)   # bad input fails here, before any work
+        if not os.path.isdir(a.out):
+            raise ValueError(f"--out: folder {a.out!r} does not exist")
+        res = bench.accuracy_bench(a.scene, quick=a.quick, resolution=a.res, spp=a.spp, frames=a.frames)
+        stem = os.path.join(a.out, res["scene"])
+        md = bench.accuracy_markdown(res)
+        bench.write_results(stem, res, md)
+        bench.accuracy_plot(res, stem + ".png")
+        print(md)
+        print(f"wrote {stem}.md, {stem}.json and {stem}.png")
     return 0
 
 

@@ -12,7 +12,7 @@ from .effects import analyze
 from .frame import Frame
 from .scene import DEFAULT_OPTIONS, METHODS, Scene, load_scene, validate_options
 
-IMPLEMENTED_METHODS = ("direct", "vsgl", "vpl", "vpl_visibility")
+IMPLEMENTED_METHODS = ("direct", "vsgl", "vpl", "vpl_visibility", "reference")
 
 
 class Renderer:
@@ -35,8 +35,10 @@ class Renderer:
     def device(self) -> dict:
         return describe(self.runtime.device)
 
-    def render(self, method: str | None = None, frame: int | None = None, **overrides) -> Frame:
-        """Render one frame. `frame` selects an animation frame (the scene's `animation` block)."""
+    def render(self, method: str | None = None, frame: int | None = None, progress: bool = False,
+               **overrides) -> Frame:
+        """Render one frame. `frame` selects an animation frame (the scene's `animation` block);
+        `progress` shows a progress bar on long work (the path-traced reference)."""
         opts = dict(self.options)
         opts.update(validate_options(overrides, "", error=ValueError))
         if method is not None:
@@ -59,8 +61,18 @@ class Renderer:
         out = direct.render_direct(rt, gb, lights, self._materials, len(scene.lights), vis, glossy)
         ran, skipped, vsgls = ["embree_gbuffer", "embree_shadow", "direct"], [], None
         ind = None
+        ref_err = None
         if method == "direct":
             skipped.append("indirect: method 'direct' renders direct light only")
+        elif method == "reference":
+            from . import reference
+
+            t2 = time.perf_counter()
+            res = reference.render_reference(self, scene, gbuf, opts["reference_spp"], seed=opts["seed"] + (frame or 0),
+                                             progress=progress)
+            timings["reference"] = (time.perf_counter() - t2) * 1e3
+            ran.append("reference")
+            ref_err = res["indirect_stderr"]
         elif not self.effects.indirect:
             pass   # the reason is already in effects.skipped
         else:
@@ -97,10 +109,14 @@ class Renderer:
         zero = np.zeros_like(img_direct)
         ind_d = read(ind[0]) if ind is not None else zero
         ind_s = read(ind[1]) if ind is not None and ind[1] is not None else zero
+        if ref_err is not None:
+            ind_d, ind_s = res["indirect_diffuse"], res["indirect_glossy"]
         timings.update(rt.collect_timings())
         timings["total"] = (time.perf_counter() - t0) * 1e3
         indirect = ind_d + ind_s
         aovs = {"direct": img_direct, "indirect": indirect, "indirect_diffuse": ind_d, "indirect_glossy": ind_s}
+        if ref_err is not None:
+            aovs["indirect_stderr"] = ref_err
         eff = _with_run(self.effects, ran, skipped)
         return Frame(image=img_direct + indirect, aovs=aovs, timings=timings, effects=eff, method=method,
                      options=opts, device=self.device, vsgls=vsgls)
