@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import re
-import warnings
 from importlib import resources
 
 import numpy as np
@@ -168,14 +167,12 @@ class Runtime:
         if self.fast_math:
             opts.append("-cl-fast-relaxed-math")
         prog = cl.Program(self.context, src)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", cl.CompilerWarning)
-            try:
-                prog.build(options=opts)
-            except cl.RuntimeError as e:
-                log = _build_log(prog, self.device) or str(e)
-                raise DeviceError(f"building cl_kernels/{name}.cl failed on {self.device.name.strip()}:\n{log}",
-                                  build_log=log) from None
+        try:
+            prog.build(options=opts)   # kernels are warning-free; a CompilerWarning is a bug to fix
+        except cl.RuntimeError as e:
+            log = _build_log(prog, self.device) or str(e)
+            raise DeviceError(f"building cl_kernels/{name}.cl failed on {self.device.name.strip()}:\n{log}",
+                              build_log=log) from None
         self._programs[key] = prog
         return prog
 

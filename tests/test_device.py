@@ -1,0 +1,85 @@
+"""The OpenCL runtime: device choice, warning-free builds, build errors with their log."""
+import os
+import warnings
+
+import numpy as np
+import pytest
+import pyopencl as cl
+
+import vsgl_cl
+from vsgl_cl import device
+from vsgl_cl.device import DeviceError, Runtime
+
+PROGRAMS = {"direct": [{}, {"HAVE_GLOSSY_RECEIVERS": 0}],
+            "sg_shading": [{}, {"DIFFUSE_METHOD": 1, "GLOSSY_METHOD": 1},
+                           {"HAVE_GLOSSY_RECEIVERS": 0, "HAVE_SPECULAR_LOBES": 0}, {"HAVE_DIFFUSE_LOBES": 0}],
+            "vpl_gather": [{}, {"HAVE_GLOSSY_RECEIVERS": 0, "HAVE_SPECULAR_LOBES": 0}],
+            "rsm_mip": [{"VW": 1}, {"VW": 1, "HAVE_SPECULAR_LOBES": 0}, {"VW": 1, "HAVE_DIFFUSE_LOBES": 0}],
+            "vsgl_generate": [{"VW": 1}, {"VW": 1, "HAVE_SPECULAR_LOBES": 0}], "probe": [{}]}
+
+
+@pytest.mark.parametrize("vw", [1, 16])
+def test_every_program_builds_without_warnings(vw):
+    rt = Runtime(vector_width=vw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", cl.CompilerWarning)
+        for name, variants in PROGRAMS.items():
+            for d in variants:
+                rt.program(name, d)
+    assert len(rt._programs) == sum(len(v) for v in PROGRAMS.values())
+    rt.program("direct", {})   # cached: built once per runtime
+    assert len(rt._programs) == sum(len(v) for v in PROGRAMS.values())
+
+
+def test_build_failure_raises_device_error_with_the_log(tmp_path, monkeypatch):
+    (tmp_path / "common.h").write_text("")
+    (tmp_path / "broken.cl").write_text("__kernel void k(__global float *a) { a[0] = undefined_name; }\n")
+    monkeypatch.setattr(device, "kernel_dir", lambda: str(tmp_path))
+    with pytest.raises(DeviceError, match="broken.cl") as e:
+        Runtime().program("broken")
+    assert "undefined_name" in e.value.build_log
+
+
+def test_devices_and_choice(monkeypatch):
+    rows = vsgl_cl.devices()
+    assert rows and all(len(r) == 4 for r in rows)
+    spec = rows[0][0]
+    monkeypatch.delenv("PYOPENCL_CTX", raising=False)
+    default = device.choose_device()
+    assert default.type & cl.device_type.CPU   # the default is a CPU device when one exists
+    assert device.choose_device(spec).name.strip() == rows[0][2]
+    assert device.choose_device("cpu").type & cl.device_type.CPU
+    monkeypatch.setenv("PYOPENCL_CTX", spec)
+    assert device.choose_device().name.strip() == rows[0][2]
+    for bad in ("99:0", "no-such-device"):
+        with pytest.raises(DeviceError, match="available"):
+            device.choose_device(bad)
+
+
+def test_newest_pocl_is_preferred():
+    class P:
+        def __init__(self, v):
+            self.version = v
+    assert device._pocl_version(P("OpenCL 3.0 PoCL 3.1  Linux")) > device._pocl_version(P("OpenCL 3.0 PoCL 3.0-rc2  Linux"))
+    assert device._pocl_version(P("OpenCL 3.0 PoCL 3.0  Linux")) > device._pocl_version(P("OpenCL 3.0 PoCL 3.0-rc2"))
+    assert device._pocl_version(P("NVIDIA CUDA")) == (0, 0, 0)
+
+
+def test_no_platform_is_a_device_error(monkeypatch):
+    def none():
+        raise cl.LogicError("clGetPlatformIDs failed: PLATFORM_NOT_FOUND_KHR")
+    monkeypatch.setattr(cl, "get_platforms", none)
+    with pytest.raises(DeviceError, match="pocl-binary-distribution"):
+        device.choose_device()
+
+
+def test_frame_timings_come_from_profiling_events():
+    from scenes_util import ground, scene
+
+    d = scene([{"type": "point", "position": [0, 1, 0], "intensity": [1, 1, 1]}], [ground()])
+    with vsgl_cl.Renderer(d, rsm_resolution=8) as r:
+        f = r.render("vsgl", vsgl_count=4)
+    for stage in ("direct", "mip_moments", "mip_reduce", "vsgl_generate", "sg_shading"):
+        assert f.timings[stage] > 0
+    assert f.timings["total"] >= f.timings["sg_shading"]
+    assert np.isfinite(list(f.timings.values())).all()
