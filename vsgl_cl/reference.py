@@ -14,7 +14,7 @@ For every camera hit x (shading normal n, view v) and every sample:
 
 The estimator is the one-sample mixture ("balance heuristic with one sample") estimator, whose
 weight f cos / (p pdf_c + (1 - p) pdf_v) is the same whichever strategy drew wi, so it is
-unbiased for every p in [0, 1] (Veach 1997, §9.2.2.1).
+unbiased for every p in [0, 1] (Veach's thesis, 1997, ch. 9: the one-sample model).
 
 BRDF evaluation. f is evaluated by the device BRDF (cl_kernels/ggx.h brdf_eval, the code that
 shades the direct light), once with a diffuse-only and once with a specular-only copy of the
@@ -47,7 +47,7 @@ uniforms in (sample, pixel) order, so the samples do not depend on the batch siz
 from __future__ import annotations
 
 import numpy as np
-from tqdm.auto import tqdm
+from tqdm import tqdm
 
 from . import direct, raycast
 
@@ -111,7 +111,7 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
     try:
         if npx:
             px = _Pixels(gbuf, origin, pix, mi[pix], n_all[pix], v_all[pix], kd_m, ks_m, alpha_m, sep_m, p_m)
-            ctx = _Device(renderer, scene, origin, mats)
+            ctx = _Device(renderer, scene, origin)
             rng = np.random.default_rng(seed)
             b = batch or max(1, min(spp, RAYS_PER_BATCH // npx))
             sum_d = np.zeros((npx, 3))
@@ -166,7 +166,7 @@ def onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # --------------------------------------------------------------------------- sampling (float64)
 def sample_cosine(u1, u2) -> np.ndarray:
     """Cosine-weighted direction in the local frame (z = normal), pdf z / pi (Malley's method:
-    a uniform point on the unit disc lifted to the hemisphere; pbrt-v4 §A.5.3)."""
+    a uniform point on the unit disc lifted to the hemisphere; pbrt-v4 SampleCosineHemisphere)."""
     r = np.sqrt(u1)
     phi = 2.0 * np.pi * u2
     return np.stack([r * np.cos(phi), r * np.sin(phi), np.sqrt(np.maximum(1.0 - u1, 0.0))], axis=1)
@@ -174,8 +174,8 @@ def sample_cosine(u1, u2) -> np.ndarray:
 
 def sample_vndf(v, alpha, u1, u2) -> np.ndarray:
     """GGX visible normal h for a local view v (v_z > 0), isotropic alpha: Dupuy & Benyoub 2023,
-    "Sampling Visible GGX Normals with Spherical Caps", Listing 3 (the same distribution as
-    Heitz 2018, D_v(h) = G1(v) max(v.h, 0) D(h) / v_z). Stretch v to the alpha = 1 configuration,
+    "Sampling Visible GGX Normals with Spherical Caps" (the same distribution as Heitz 2018,
+    D_v(h) = G1(v) max(v.h, 0) D(h) / v_z). Stretch v to the alpha = 1 configuration,
     sample the spherical cap of directions c with c_z >= -v_z, h = unstretch(c + v)."""
     a = alpha[:, None]
     vs = _unit(np.concatenate([a * v[:, :2], v[:, 2:]], axis=1))
@@ -202,7 +202,7 @@ def inv_ggx_d(h, a2):
 
 def vndf_pdf_over_d(oz, a2):
     """pdf_v(wi) / D(h) for wi = reflect(v, h): D_v(h) / (4 v.h) = G1(v) D(h) / (4 v_z) with
-    G1(v) = 2 v_z / (v_z + s_v) (Heitz 2018 eq. 17 with the reflection Jacobian 1 / (4 v.h))."""
+    G1(v) = 2 v_z / (v_z + s_v) (Heitz 2018, JCGT 7(4), with the reflection Jacobian 1 / (4 v.h))."""
     return 1.0 / (2.0 * (oz + smith_s(a2, oz)))
 
 
@@ -246,7 +246,7 @@ class _Pixels:
 class _Device:
     """What the bounce needs on the renderer's device: lights, split material tables."""
 
-    def __init__(self, renderer, scene, origin, mats):
+    def __init__(self, renderer, scene, origin):
         self.renderer, self.scene, self.origin = renderer, scene, origin
         self.rt, self.tracer = renderer.runtime, renderer.tracer
         self.lights = self.rt.buffer(direct.pack_lights(scene, origin))
@@ -283,7 +283,10 @@ class _Device:
         vis = raycast.light_visibility(self.scene, self.tracer, gb)
         up = self.renderer._upload_gbuffer(gb)
         n0 = len(rt.events)
-        buf = direct.render_direct(rt, up, self.lights, self.renderer._materials, len(self.scene.lights), vis)
+        # Always the full kernel: the glossy reflection of direct light at y (light -> glossy y -> x)
+        # is part of the truth whether or not the camera sees glossy receivers.
+        buf = direct.render_direct(rt, up, self.lights, self.renderer._materials, len(self.scene.lights), vis,
+                                   {"HAVE_GLOSSY_RECEIVERS": 1})
         # The frame's timings (Runtime.collect_timings) get this stage's device time under its own name.
         rt.events[n0:] = [("reference_direct", ev) for _, ev in rt.events[n0:]]
         return rt.unsoa(rt.read(buf, (3 * up["npad"],)), m).astype(np.float64)
@@ -292,21 +295,21 @@ class _Device:
 def _batch(px: _Pixels, dev: _Device, u: np.ndarray, k: int):
     """Contributions (k * npx, 3) to the diffuse and glossy AOVs of k samples of every pixel."""
     npx = len(px.mat)
-    rep = lambda a: np.tile(a, (k,) + (1,) * (a.ndim - 1))
     idx = np.tile(np.arange(npx), k)
     vl, a2, p = px.vl[idx], px.a2[idx], px.p[idx]
     oz = vl[:, 2]
     use_cos = u[:, 0] < p
-    wc = sample_cosine(u[:, 1], u[:, 2])
-    hv = sample_vndf(vl, px.alpha[idx], u[:, 1], u[:, 2])
-    wv = 2.0 * _dot(vl, hv)[:, None] * hv - vl
-    wl = np.where(use_cos[:, None], wc, wv)
-    hl = np.where(use_cos[:, None], _unit(wl + vl), hv)   # the sampled h exactly, where there is one
+    c, g = np.flatnonzero(use_cos), np.flatnonzero(~use_cos)   # each strategy only where it was drawn
+    wl = np.empty_like(vl)
+    hl = np.empty_like(vl)
+    wl[c] = sample_cosine(u[c, 1], u[c, 2])
+    hl[c] = _unit(wl[c] + vl[c])
+    hl[g] = sample_vndf(vl[g], px.alpha[idx[g]], u[g, 1], u[g, 2])   # the sampled h exactly
+    wl[g] = 2.0 * _dot(vl[g], hl[g])[:, None] * hl[g] - vl[g]
     iz = wl[:, 2]
-    n, t, b = rep(px.n), rep(px.t), rep(px.b)
-    wi = _unit(wl[:, :1] * t + wl[:, 1:2] * b + wl[:, 2:] * n)
-    ng = rep(px.ng)
-    accept = (iz > 0) & (_dot(wi, ng) > 0) & (hl[:, 2] > 0)
+    n = px.n[idx]
+    wi = _unit(wl[:, :1] * px.t[idx] + wl[:, 1:2] * px.b[idx] + wl[:, 2:] * n)
+    accept = (iz > 0) & (_dot(wi, px.ng[idx]) > 0) & (hl[:, 2] > 0)
     cd = np.zeros((len(idx), 3))
     cs = np.zeros((len(idx), 3))
     a = np.flatnonzero(accept)
