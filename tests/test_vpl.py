@@ -61,3 +61,23 @@ def test_importance_sampled_vpl_subsets_are_unbiased_and_redrawn_each_frame():
     assert e[512].std() < e[32].std()                       # more VPLs, less noise
     np.testing.assert_array_equal(a.image, b.image)        # a seed and frame fix the draw
     assert not np.array_equal(f0.aovs["indirect"], f1.aovs["indirect"])   # re-drawn each frame
+
+
+def test_vpl_visibility_agrees_with_the_reference_within_bias_and_noise():
+    """EVALUATION.md: vpl_visibility at a high RSM resolution matches the path-traced reference
+    within the reference's noise plus the bias of the VPL singularity handling. That bias is
+    measured as the change from the raw point-light sum (vpl_footprint=False) and reported."""
+    from test_scenes import SCENE_FILES, SCENE_IDS, _small
+
+    d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 24)
+    with vsgl_cl.Renderer(d, rsm_resolution=128, reference_spp=2048) as r:
+        ref = r.render("reference")
+        v = r.render("vpl_visibility").aovs["indirect"].astype(np.float64).mean()
+        raw = r.render("vpl_visibility", vpl_footprint=False).aovs["indirect"].astype(np.float64).mean()
+    R = ref.aovs["indirect"].astype(np.float64).mean()
+    se = np.sqrt(np.sum(ref.aovs["indirect_stderr"].astype(np.float64) ** 2)) / ref.aovs["indirect"].size
+    bias = abs(raw - v)
+    print(f"vpl_visibility {v:.5f}, raw {raw:.5f}, reference {R:.5f} +- {se:.5f}; footprint bias {bias / v:.2%}")
+    assert bias / v < 0.15                        # the singularity handling is a bounded correction
+    assert abs(v - R) <= bias + 4 * se            # agreement within the stated bias plus noise
+    assert abs(raw - R) <= bias + 4 * se

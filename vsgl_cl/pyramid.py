@@ -42,8 +42,12 @@ def pack_vpls(rsms) -> np.ndarray:
     return np.concatenate(recs)
 
 
-def upload_vpls(rt, scene, rsms) -> VPLs:
+def upload_vpls(rt, scene, rsms, footprint: bool = True) -> VPLs:
+    """All faces' VPL records on the device. footprint=False zeroes A_p: the VPL gather then sums
+    raw point lights (1/d^2, singular at d = 0) and the moments get no footprint variance."""
     recs = pack_vpls(rsms)
+    if not footprint:
+        recs[:, 0, 3] = 0.0
     sep = scene.material_arrays()["separable"]
     mats = np.concatenate([r.material.reshape(-1) for r in rsms])
     recs[:, 2, 3] = np.where(mats >= 0, sep[np.maximum(mats, 0)], 0)

@@ -20,7 +20,8 @@ class Renderer:
 
     Options (each may also come from the scene's `render` block; see SCENE_FORMAT.md):
     method, rsm_resolution, vsgl_count, vsgl_sampling, diffuse_method, glossy_method, vpl_count,
-    reference_spp, seed, fast_math, effects. Invalid options raise ValueError naming the option."""
+    vpl_footprint, reference_spp, seed, fast_math, effects. Invalid options raise ValueError naming
+    the option."""
 
     def __init__(self, scene, device=None, **options):
         self.scene: Scene = load_scene(scene)
@@ -79,7 +80,7 @@ class Renderer:
             t2 = time.perf_counter()
             rsms = raycast.render_rsms(scene, opts["rsm_resolution"], self.tracer)
             timings["embree_rsm"] = (time.perf_counter() - t2) * 1e3
-            vpls = pyramid.upload_vpls(rt, scene, rsms)
+            vpls = pyramid.upload_vpls(rt, scene, rsms, footprint=opts["vpl_footprint"] or method == "vsgl")
             ran.append("embree_rsm")
             if method == "vsgl":
                 lobes = tuple(k for k in ("diffuse", "specular") if getattr(self.effects, f"{k}_lobes"))

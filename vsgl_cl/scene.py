@@ -267,7 +267,7 @@ def validate_options(opts: Mapping[str, Any], path: str = "render", error=SceneE
                 v = _int(v, p, 1, 1 << 20)
             elif k == "seed":
                 v = _int(v, p, 0, 2 ** 32 - 1)
-            elif k == "fast_math":
+            elif k in ("fast_math", "vpl_footprint"):
                 v = _bool(v, p)
             elif k == "method":
                 v = _enum(v, p, METHODS)
@@ -295,6 +295,7 @@ DEFAULT_OPTIONS = {
     "diffuse_method": "accurate",
     "glossy_method": "ndf_filtering",
     "vpl_count": None,   # None: every RSM texel is a VPL; N: an importance-sampled subset
+    "vpl_footprint": True,   # VPLs as discs of their texel's footprint (False: raw 1/d^2 sum)
     "reference_spp": 256,
     "seed": 0,
     "fast_math": False,
