@@ -199,7 +199,12 @@ class Runtime:
     def buffer(self, array: np.ndarray | None = None, nbytes: int | None = None, write: bool = False):
         """A device buffer copied from `array` (read-only) or an uninitialised one of `nbytes`."""
         mf = cl.mem_flags
-        self.allocations.append(int(np.asarray(array).nbytes if array is not None else nbytes))
+        size = int(np.asarray(array).nbytes if array is not None else nbytes)
+        self.allocations.append(size)
+        if size > self.device.max_mem_alloc_size:
+            raise DeviceError(f"a buffer of {size / 2**20:.0f} MiB exceeds the largest allocation "
+                              f"{self.device.name.strip()} allows ({self.device.max_mem_alloc_size / 2**20:.0f} MiB); "
+                              "lower the resolution or rsm_resolution")
         try:
             if array is not None:
                 a = np.ascontiguousarray(array)
@@ -207,7 +212,6 @@ class Runtime:
                 return cl.Buffer(self.context, flags, hostbuf=a if a.nbytes else np.zeros(4, np.uint8))
             return cl.Buffer(self.context, mf.READ_WRITE, max(int(nbytes), 4))
         except (cl.MemoryError, cl.LogicError) as e:
-            size = array.nbytes if array is not None else nbytes
             raise DeviceError(f"cannot allocate {size} bytes on {self.device.name.strip()} ({e}); "
                               "lower the resolution or rsm_resolution") from None
 
