@@ -123,8 +123,9 @@ def _config_rows(texels: int, quick: bool):
     """(label, family, method, options) of the accuracy sweep (EVALUATION.md)."""
     counts = (8, 64, 256) if quick else (2, 8, 32, 128, 512, 2048, 4096)
     rows = [(f"vsgl fis N={n}", "vsgl fis", "vsgl", {"vsgl_sampling": "fis", "vsgl_count": n}) for n in counts]
-    for mode in ("mip", "modified_fis", "two"):
+    for mode in ("mip", "modified_fis"):
         rows.append((f"vsgl {mode} N=256", f"vsgl {mode}", "vsgl", {"vsgl_sampling": mode, "vsgl_count": 256}))
+    rows.append(("vsgl two (2 per light)", "vsgl two", "vsgl", {"vsgl_sampling": "two"}))
     rows.append(("vsgl fis N=256 sg_cosine", "vsgl methods", "vsgl", {"vsgl_count": 256, "diffuse_method": "sg_cosine"}))
     rows.append(("vsgl fis N=256 asg", "vsgl methods", "vsgl", {"vsgl_count": 256, "glossy_method": "asg"}))
     rows.append(("vsgl fis N=256 sg_cosine+asg", "vsgl methods", "vsgl",
@@ -145,6 +146,24 @@ def _pareto(points):
             front.append(i)
             best = points[i][1]
     return front
+
+
+def mark_pareto(rows):
+    """Mark the rows on the Pareto front of frame time (total, Embree included: visibility rays
+    are part of vpl_visibility's cost) and relMSE; rows without a score are never on it."""
+    ok = [i for i, r in enumerate(rows) if r["relmse"] is not None]
+    front = {ok[i] for i in _pareto([(rows[i]["total_ms"], rows[i]["relmse"]) for i in ok])}
+    for i, r in enumerate(rows):
+        r["pareto"] = i in front
+
+
+def regenerate(stem: str):
+    """Rewrite STEM.md and STEM.png from STEM.json (after a change to the report's layout)."""
+    with open(stem + ".json", encoding="utf-8") as fh:
+        res = json.load(fh)
+    mark_pareto(res["rows"])
+    write_results(stem, res, accuracy_markdown(res))
+    accuracy_plot(res, stem + ".png")
 
 
 def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None, spp: int | None = None,
@@ -212,10 +231,7 @@ def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None
             rows.append(row)
             log(f"  {label:32s} device {t['device']:9.2f} ms  " + (f"relmse {score['relmse']:.4f}  energy "
                 f"{score['energy']:.3f}" if not bad else f"{bad:.1%} of pixels NaN or Inf"))
-        ok = [i for i, r in enumerate(rows) if r["relmse"] is not None]
-        front = [ok[i] for i in _pareto([(rows[i]["device_ms"], rows[i]["relmse"]) for i in ok])]
-        for i, r in enumerate(rows):
-            r["pareto"] = i in front
+        mark_pareto(rows)
         out["rows"] = rows
         if scene.animation is not None:
             out["flicker"] = _flicker(scene, renderer(rsm, False), spp, frames or (3 if quick else 8), quick, log)
@@ -262,7 +278,7 @@ def accuracy_markdown(res: dict) -> str:
              f"path tracing at {res['reference_spp']} spp ({ref['ms'] / 1e3:.1f} s), RMS standard error "
              f"{ref['stderr_rel']:.3%} of the mean. Indirect light only; metrics as defined in EVALUATION.md. Times: "
              f"median of {res['runs']} warm renders; `device` = the profiled OpenCL stages, `total` includes Embree "
-             "(RSM, G-buffer, shadow and visibility rays). ★ = on the Pareto front of device time and relMSE.", "",
+             "(RSM, G-buffer, shadow and visibility rays). ★ = on the Pareto front of total time and relMSE.", "",
              "| configuration | device ms | total ms | relMSE | rmse_rel | energy | spike rate | FLIP |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in res["rows"]:
@@ -301,18 +317,18 @@ def accuracy_plot(res: dict, path: str):
         if r["relmse"] is not None:
             fams.setdefault(r["family"], []).append(r)
     for fam, rows in fams.items():
-        rows = sorted(rows, key=lambda r: r["device_ms"])
-        x = [max(r["device_ms"], 1e-3) for r in rows]
+        rows = sorted(rows, key=lambda r: r["total_ms"])
+        x = [r["total_ms"] for r in rows]
         y = [max(r["relmse"], 1e-6) for r in rows]
         ax.plot(x, y, "o-" if len(rows) > 1 else "o", label=fam, alpha=0.85)
-    front = sorted((r for r in res["rows"] if r["pareto"]), key=lambda r: r["device_ms"])
-    ax.plot([max(r["device_ms"], 1e-3) for r in front], [max(r["relmse"], 1e-6) for r in front], "k--", lw=1,
+    front = sorted((r for r in res["rows"] if r["pareto"]), key=lambda r: r["total_ms"])
+    ax.plot([r["total_ms"] for r in front], [max(r["relmse"], 1e-6) for r in front], "k--", lw=1,
             label="Pareto front")
-    ax.scatter([max(r["device_ms"], 1e-3) for r in front], [max(r["relmse"], 1e-6) for r in front], s=90,
+    ax.scatter([r["total_ms"] for r in front], [max(r["relmse"], 1e-6) for r in front], s=90,
                facecolors="none", edgecolors="k")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("device time per frame (ms)")
+    ax.set_xlabel("time per frame (ms; OpenCL stages + Embree)")
     ax.set_ylabel("relMSE of indirect light vs reference")
     d = res["environment"]["device"]
     ax.set_title(f"{res['scene']}: {d['name'][:40]}, {res['environment']['date']}", fontsize=9)
