@@ -82,6 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
     acc.add_argument("--frames", type=_positive, default=None, help="animation frames for flicker (default 8)")
     acc.add_argument("--out", default="bench/results", help="output folder (default bench/results)")
     acc.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
+    kb = bsub.add_parser("kernels", help="throughput of every device stage and the performance ratios",
+                         description="Measure mip reduction, VSGL generation, VSGL shading, VPL gather, direct "
+                                     "light and Embree on one device, the ratios of EVALUATION.md "
+                                     "(\"Performance\"), scaling fits and every built-in the hot loops call. "
+                                     "Prints the table; --json also writes the data.")
+    kb.add_argument("--quick", action="store_true", help="64^2 pixels, RSM 64, 128 VSGLs, short launches "
+                    "(under 2 minutes)")
+    kb.add_argument("--json", default=None, metavar="OUT", help="also write the results as JSON to OUT")
+    kb.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     return p
 
 
@@ -163,6 +172,17 @@ def _bench(a) -> int:
         bench.accuracy_plot(res, stem + ".png")
         print(md)
         print(f"wrote {stem}.md, {stem}.json and {stem}.png")
+    elif a.bench == "kernels":
+        from . import kernel_bench
+
+        if a.json:
+            kernel_bench.check_json_path(a.json)   # before minutes of work
+        res = kernel_bench.run(quick=a.quick, device=a.device,
+                               progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
+        print(kernel_bench.table(res))
+        if a.json:
+            kernel_bench.write_json(a.json, res)
+            print(f"wrote {a.json}")
     return 0
 
 

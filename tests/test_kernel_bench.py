@@ -1,0 +1,211 @@
+"""`vsgl-cl bench kernels`: the op counter against hand counts, the numpy shading against the
+device's, and the --quick harness output (structure and consistency) on tiny inputs."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vsgl_cl import VSGLSet, cli, kernel_bench as kb, sgmath
+
+# ------------------------------------------------------------------------------ op counting
+# Hand counts from cl_kernels/common.h and sg.h (flops = + - * / unary minus, ?:, built-in calls;
+# literal-only subexpressions fold):
+#   r3_dot      a.x*b.x + a.y*b.y + a.z*b.z                        3 mul + 2 add            = 5
+#   r3_cross    3 x (a*b - a*b)                                    6 mul + 3 sub            = 9
+#   r3_normalize_or  dot 5, fmax, rsqrt, r3_mul 3, r3_select 3     (+ 1 compare)            = 13
+#   sg_expm1_over_x  select(expm1(x) / x, 1, x == 0)               expm1, /, select         = 3
+#   sg_integral 4*pi (folded) * E(-2*lam)                          1 mul + 1 mul + 3        = 5
+#   sg_product  u: 2 r3_mul + r3_add 9; sqrt(dot) 6; r3_sub 3; normalize 13;
+#               -l1 * l2 * dot / fmax(lm + l1 + l2, FLT_MIN): neg, 2 mul, dot 5, /, fmax, 2 add = 12
+#                                                                                           = 43
+#   sg_incoming r3_sub 3, dot 5, sqrt 1, 2 fmax + mul 3, 1/v 1, fmin(mul) 2,
+#               r3_mul(1/fmax) 5, -xi_v 1 + sg_product 43, exp * inv_v * const 3           = 67
+HAND = {"r3_dot": 5, "r3_cross": 9, "r3_normalize_or": 13, "sg_expm1_over_x": 3, "sg_integral": 5,
+        "sg_product": 43, "sg_incoming": 67}
+
+
+@pytest.fixture(scope="module")
+def counts():
+    return kb.shading_op_counts()
+
+
+@pytest.mark.parametrize("fn", sorted(HAND))
+def test_op_counts_match_hand_counts(counts, fn):
+    assert kb.flops(counts["functions"][fn]) == HAND[fn]
+
+
+def test_op_count_per_pair_is_two_lobes_plus_lobe_tests(counts):
+    # the loop body: two lobe tests `c.x + c.y + c.z > 0` (2 adds each) and two shade_lobe calls
+    assert kb.flops(counts["per_pair"]) == 2 * kb.flops(counts["per_lobe"]) + 4
+    assert counts["per_pair"]["cmp"] == 2 * counts["per_lobe"]["cmp"] + 2
+    # shade_lobe = sg_incoming + Psi(dot(n, axis) 5) + glossy term + 2 x (amp * 1 + (t * c) 3 + r3_add 3)
+    f = {k: kb.flops(v) for k, v in counts["functions"].items()}
+    assert f["shade_lobe"] == f["sg_incoming"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"] + 2 * 7
+
+
+def test_op_counter_folds_constants_and_skips_integer_arithmetic():
+    src = """
+    #define SCALE 3.0f
+    inline float g(float x) { return x * x; }
+    inline float f(float x, int k, __global const float *p) {
+        const float A = 2.0f;
+        float y = A * SCALE * x + (float)(k * 2) - -x;   /* fold, mul, add, int, sub, neg */
+        y += g(p[k + 1]) / sqrt(M_PI_F);                 /* +=, g: 1 mul, /; index and sqrt(const) free */
+        return select(y, -1.0f / 6.0f, y > 0.0f);        /* select; the literal folds; compare */
+    }"""
+    text, macros = kb.preprocess([src], {})
+    c = kb.OpCounter(text, macros).count("f")
+    assert kb.flops(c) == 8 and c["neg"] == 1 and c["select"] == 1 and c["int"] == 1 and c["cmp"] == 1
+    assert "sqrt" not in c
+
+
+def test_preprocessor_follows_the_build_configuration():
+    cheap = kb.shading_op_counts({"DIFFUSE_METHOD": 1, "HAVE_GLOSSY_RECEIVERS": 0})
+    assert "erfc" not in cheap["per_pair"] and "erf" not in cheap["per_pair"]
+    assert kb.flops(cheap["per_pair"]) < kb.flops(kb.shading_op_counts()["per_pair"]) / 3
+
+
+# ------------------------------------------------------------------------------ numpy shading
+def _unit(a):
+    return a / np.linalg.norm(a, axis=1, keepdims=True)
+
+
+def _inputs(seed, hard):
+    """VSGLs and receivers; `hard` adds zero variance, zero sharpness, a sharpness of 2^30,
+    lobes switched off, receivers at VSGL means, grazing views and roughness 0 and 1."""
+    rng = np.random.default_rng(seed)
+    K, N = 24, 512
+    mean = rng.uniform(-1, 1, (K, 3))
+    var = 10 ** rng.uniform(-4, -1, K)
+    lam_d, lam_s = np.full(K, 2.292504), 10 ** rng.uniform(0, 3, K)
+    cd, cs = rng.uniform(0, 2, (K, 3)), rng.uniform(0, 2, (K, 3))
+    x = rng.uniform(-1.5, 1.5, (N, 3))
+    n = _unit(rng.normal(size=(N, 3)))
+    v = _unit(rng.normal(size=(N, 3)))
+    v = np.where((v * n).sum(1, keepdims=True) < 0, -v, v)
+    rough = rng.uniform(0.05, 1, N)
+    if hard:
+        var[:4], lam_s[4:8], lam_d[8:10], lam_s[10:12] = 0, 0, 0, 2.0 ** 30
+        cd[12:14], cs[14:16] = 0, 0
+        x[:K] = mean
+        t = _unit(np.cross(n[-32:], rng.normal(size=(32, 3))))
+        v[-32:] = _unit(t + 1e-4 * n[-32:])
+        rough[:16], rough[16:32] = 0.0, 1.0
+    vs = VSGLSet(mean, var, {"axis": _unit(rng.normal(size=(K, 3))), "sharpness": lam_d, "intensity": cd},
+                 {"axis": _unit(rng.normal(size=(K, 3))), "sharpness": lam_s, "intensity": cs})
+    return vs, x, n, v, rng.uniform(0, 1, (N, 3)), rng.uniform(0, 1, (N, 3)), rough
+
+
+# float32 rounding (2^-24 ~ 6e-8) differs between the two (FMA contraction on the device, scipy's
+# erf vs the device's, the order of the K-lobe sums), amplified by the conditioning of the
+# diffuse interpolant f(z, lam) and the glossy normalisation (up to ~100): 1e-4 leaves margin.
+TOLERANCE = 1e-4
+
+
+@pytest.mark.parametrize("hard", [False, True], ids=["typical", "hard"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_numpy_shading_equals_opencl(seed, hard):
+    vs, x, n, v, kd, ks, rough = _inputs(seed, hard)
+    d, s = sgmath.shade_points(vs, x, n, v, kd, ks, rough, split=True)
+    alpha = np.maximum(rough.astype(np.float32) ** 2, np.float32(2.0 ** -31))
+    nd, ns = kb.numpy_shade(vs.pack().reshape(-1, 5, 4), x, n, v, kd, ks, alpha)
+    assert nd.dtype == np.float32 and ns.dtype == np.float32
+    assert np.all(np.isfinite(nd)) and np.all(np.isfinite(ns))
+    cmp = kb.compare_shading((nd, ns), (d, s))
+    assert cmp["max_rel_diff_diffuse"] <= TOLERANCE, cmp
+    assert cmp["max_rel_diff_glossy"] <= TOLERANCE, cmp
+    assert float(np.abs(d).max()) > 0 and float(np.abs(s).max()) > 0   # not trivially equal
+
+
+def test_linear_fit_r2():
+    fit = kb.linear_fit([1, 2, 3, 4], [3, 5, 7, 9])
+    assert fit["slope"] == pytest.approx(2) and fit["intercept"] == pytest.approx(1) and fit["r2"] == pytest.approx(1)
+    assert 0 <= kb.linear_fit([1, 2, 3, 4], [1, 3, 2, 4])["r2"] < 1
+
+
+# ------------------------------------------------------------------------------ the harness
+TINY = {**kb.PRESETS["quick"], "pixels": 32, "rsm": 32, "vsgls": 32, "runs": 3, "probe_ms": 1.0,
+        "builtin_ms": 0.5, "numpy_runs": 1, "whatif_runs": 1, "probe_widths": (1, 16), "probe_chains": (8,)}
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    """`vsgl-cl bench kernels --quick --json OUT` with the quick preset shrunk to seconds."""
+    mp = pytest.MonkeyPatch()
+    mp.setitem(kb.PRESETS, "quick", TINY)
+    out = tmp_path_factory.mktemp("kb") / "kernels.json"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf):
+            rc = cli.main(["bench", "kernels", "--quick", "--json", str(out)])
+    finally:
+        mp.undo()
+    return rc, json.loads(out.read_text()), buf.getvalue()
+
+
+def test_quick_harness_structure(quick_run):
+    rc, res, stdout = quick_run
+    assert rc == 0
+    assert res["device"]["name"] and res["device"]["platform_version"] and res["quick"] is True
+    assert set(res["ratios"]) == set(kb.TARGETS) == set(res["targets"]) == set(res["targets_met"])
+    for k, v in res["ratios"].items():
+        assert math.isfinite(v) and v > 0, k
+        assert res["targets_met"][k] == (v >= kb.TARGETS[k][1] if kb.TARGETS[k][0] == ">=" else v <= kb.TARGETS[k][1])
+    assert set(res["ratios_projected_with_candidates"]) <= set(res["ratios"])
+    assert all(math.isfinite(v) and v > 0 for v in res["ratios_projected_with_candidates"].values())
+    for fit in res["scaling"]["pixels"], res["scaling"]["vsgls"]:
+        assert 0.0 <= fit["r2"] <= 1.0 and len(fit["x"]) == len(fit["y"]) >= 3
+    # the table goes to stdout, with the device, the PoCL and every ratio
+    assert res["device"]["name"] in stdout and "PoCL" in stdout
+    assert all(f"| {k} |" in stdout for k in res["ratios"])
+
+
+def test_quick_harness_consistency(quick_run):
+    _, res, _ = quick_run
+    st, fl = res["stages"], res["flops"]
+    # the flop count per pair is the source count for the pipeline's build
+    assert fl["per_pair"] == kb.flops(kb.shading_op_counts({**res["defines"], "VW": res["environment"]["vector_width"]})["per_pair"])
+    k, lobes = res["vsgls"], fl["active_lobes"]
+    assert fl["per_pixel_measured_set"] == k * fl["per_pair"] - (2 * k - lobes["diffuse"] - lobes["specular"]) * fl["per_lobe"]
+    # ratios are the quotients of the measurements they name
+    assert res["ratios"]["shading_vs_fma_probe"] == pytest.approx(st["sg_shading"]["gflops"] / st["fma_probe"]["gflops"])
+    assert res["ratios"]["mip_vs_copy_bandwidth"] == pytest.approx(st["mip_reduce"]["gb_per_s"] / st["copy"]["gb_per_s"])
+    assert st["sg_shading"]["gflops"] == pytest.approx(fl["per_pixel_measured_set"] * res["npad"] / (st["sg_shading"]["ms"] * 1e6))
+    assert st["vpl_gather"]["vpls"] == k   # equal light count
+    # the ceiling is the best, in the stage runs, of the three best shapes of the search, and
+    # both forms were tried at every width
+    shapes, best = res["fma_probe_shapes"], res["fma_probe_best"]
+    top3 = sorted(s["gflops"] for s in shapes)[-3:]
+    assert best["gflops"] in top3 and st["fma_probe"]["gflops"] == pytest.approx(best["gflops_in_stage_runs"])
+    assert {(s["form"], s["vw"]) for s in shapes} >= {(f, w) for f in ("plain", "fma") for w in TINY["probe_widths"]}
+    # every built-in the shading loop calls was measured
+    called = {op for op in fl["per_pair_ops"] if op.isidentifier() and op not in ("cmp", "logic", "int", "mem", "neg")}
+    assert called <= set(res["builtins"]), called - set(res["builtins"])
+    assert all(v["ns_per_call_lane"] >= 0 for v in res["builtins"].values())
+    # numpy computed the same shading as the device on the benchmark's own inputs
+    assert res["numpy"]["max_rel_diff_diffuse"] <= TOLERANCE and res["numpy"]["max_rel_diff_glossy"] <= TOLERANCE
+    # the candidates are accurate, and the what-if builds shade the same image
+    for name, acc in res["accuracy"].items():
+        assert acc["builtin"] < 1e-6 and acc["candidate"] < 1e-5, name
+    for name, w in res["whatif"]["variants"].items():
+        if name != "fast_math":   # relaxed math may differ (and on PoCL 3.0 gives NaNs): it is reported
+            assert w["max_rel_diff"] < 1e-4 and w["nonfinite_pixels"] == 0 and w["speedup"] > 0, name
+    assert res["whatif"]["vpl_gather_minmax_select"]["max_rel_diff"] < 1e-4
+    assert res["embree"]["rays"] > 0 and res["embree"]["bare_rays_per_s"] > 0
+
+
+def test_bad_json_folder_fails_fast(tmp_path, capsys):
+    assert cli.main(["bench", "kernels", "--quick", "--json", str(tmp_path / "no" / "x.json")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --json:")
+
+
+def test_trig_free_vmf_axis_length_candidate_agrees(quick_run):
+    _, res, _ = quick_run
+    vm = res["vmf_axis_length"]
+    assert vm["max_rel_diff"] < 1e-6   # both at float32 rounding of the same root (§1.7)
+    assert vm["sg_h_ns_vw1"] > 0 and vm["candidate_ns_vw1"] > 0
