@@ -121,7 +121,7 @@ def write_results(stem: str, result: dict, markdown: str):
 # --------------------------------------------------------------------------- accuracy vs time
 def _config_rows(texels: int, quick: bool):
     """(label, family, method, options) of the accuracy sweep (EVALUATION.md)."""
-    counts = (8, 64, 256) if quick else (2, 8, 32, 128, 512, 2048, 4096)
+    counts = (8, 64, 256) if quick else (2, 8, 32, 128, 256, 512, 2048, 4096)
     rows = [(f"vsgl fis N={n}", "vsgl fis", "vsgl", {"vsgl_sampling": "fis", "vsgl_count": n}) for n in counts]
     for mode in ("mip", "modified_fis"):
         rows.append((f"vsgl {mode} N=256", f"vsgl {mode}", "vsgl", {"vsgl_sampling": mode, "vsgl_count": 256}))
