@@ -11,6 +11,17 @@
 #define VW 1
 #endif
 
+/* Effects (vsgl_cl.effects): 0 compiles a path out when the scene does not call for it. */
+#ifndef HAVE_GLOSSY_RECEIVERS
+#define HAVE_GLOSSY_RECEIVERS 1
+#endif
+#ifndef HAVE_DIFFUSE_LOBES
+#define HAVE_DIFFUSE_LOBES 1
+#endif
+#ifndef HAVE_SPECULAR_LOBES
+#define HAVE_SPECULAR_LOBES 1
+#endif
+
 #define CAT_(a, b) a##b
 #define CAT(a, b) CAT_(a, b)
 

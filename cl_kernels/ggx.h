@@ -30,10 +30,6 @@ inline real ggx_specular(real3 n, real3 wi, real3 wo, real alpha, rmask separabl
     return select((real)0.0f, f, iz > 0.0f && oz > 0.0f);
 }
 
-#ifndef HAVE_GLOSSY_RECEIVERS
-#define HAVE_GLOSSY_RECEIVERS 1
-#endif
-
 /* Full receiver BRDF (RGB) for per-lane materials; zero below either horizon. Without glossy
    receivers in the scene (vsgl_cl.effects) every k_s is 0 and the GGX term is compiled out. */
 inline real3 brdf_eval(real_material m, real3 n, real3 wi, real3 wo) {

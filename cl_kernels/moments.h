@@ -5,13 +5,8 @@
    comes first; a kind compiled out (HAVE_*_LOBES 0) has no block and reads as zero. */
 #ifndef VSGL_MOMENTS_H
 #define VSGL_MOMENTS_H
+#include "common.h"
 
-#ifndef HAVE_DIFFUSE_LOBES
-#define HAVE_DIFFUSE_LOBES 1
-#endif
-#ifndef HAVE_SPECULAR_LOBES
-#define HAVE_SPECULAR_LOBES 1
-#endif
 #if !HAVE_DIFFUSE_LOBES && !HAVE_SPECULAR_LOBES
 #error "a moment pyramid needs at least one lobe kind"
 #endif

@@ -14,12 +14,6 @@
 #ifndef GLOSSY_METHOD
 #define GLOSSY_METHOD 0
 #endif
-#ifndef HAVE_DIFFUSE_LOBES
-#define HAVE_DIFFUSE_LOBES 1
-#endif
-#ifndef HAVE_SPECULAR_LOBES
-#define HAVE_SPECULAR_LOBES 1
-#endif
 
 #define VSGL_STRIDE 5
 

@@ -10,10 +10,6 @@
 #include "common.h"
 #include "ggx.h"
 
-#ifndef HAVE_SPECULAR_LOBES
-#define HAVE_SPECULAR_LOBES 1
-#endif
-
 #define VPL_STRIDE 5
 
 __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulate,

@@ -143,8 +143,8 @@ def vmf_axis_length_to_sharpness(r) -> np.ndarray:
     return _scalar_op("to_sharpness", r, names=("r", "r"))
 
 
-def sg_product(axis1, lam1, axis2, lam2):
-    """G1 G2 = exp(log_amplitude) G(axis, lam) (§1.4) -> (axis (N,3), lam (N,), log_amplitude (N,))."""
+def _two_lobes(axis1, lam1, axis2, lam2):
+    """Validate two SG lobes and upload them as padded SoA device buffers (axis1, lam1, axis2, lam2)."""
     a1 = _vec3("axis1", axis1)
     n = len(a1)
     a2 = _vec3("axis2", axis2, n)
@@ -152,10 +152,15 @@ def sg_product(axis1, lam1, axis2, lam2):
     l2 = _col("lam2", np.reshape(lam2, (-1,)), n, 0)
     rt = runtime()
     npad = rt.padded(n)
-    pad1 = lambda v: np.concatenate([v, np.zeros(npad - n, np.float32)])
+    pad1 = lambda v: rt.buffer(np.concatenate([v, np.zeros(npad - n, np.float32)]))
+    return rt, n, npad, (rt.buffer(rt.soa(a1, npad)), pad1(l1), rt.buffer(rt.soa(a2, npad)), pad1(l2))
+
+
+def sg_product(axis1, lam1, axis2, lam2):
+    """G1 G2 = exp(log_amplitude) G(axis, lam) (§1.4) -> (axis (N,3), lam (N,), log_amplitude (N,))."""
+    rt, n, npad, lobes = _two_lobes(axis1, lam1, axis2, lam2)
     ax, lam, la = rt.buffer(nbytes=npad * 12), rt.buffer(nbytes=npad * 4), rt.buffer(nbytes=npad * 4)
-    rt.run("probe", rt.kernel("probe", "probe_sg_product"), (npad // rt.vw,), None, np.int32(npad),
-           rt.buffer(rt.soa(a1, npad)), rt.buffer(pad1(l1)), rt.buffer(rt.soa(a2, npad)), rt.buffer(pad1(l2)), ax, lam, la)
+    rt.run("probe", rt.kernel("probe", "probe_sg_product"), (npad // rt.vw,), None, np.int32(npad), *lobes, ax, lam, la)
     res = rt.unsoa(rt.read(ax, (3 * npad,)), n), rt.read(lam, (npad,))[:n], rt.read(la, (npad,))[:n]
     rt.events.clear()
     return res
@@ -164,18 +169,10 @@ def sg_product(axis1, lam1, axis2, lam2):
 def sg_product_integral(axis1, lam1, axis2, lam2, approximate: bool = False) -> np.ndarray:
     """Integral of G(w; axis1, lam1) G(w; axis2, lam2) over the sphere (§1.5): exact (default) or
     the Iwasaki et al. 2012 sharp-lobe approximation."""
-    a1 = _vec3("axis1", axis1)
-    n = len(a1)
-    a2 = _vec3("axis2", axis2, n)
-    l1 = _col("lam1", np.reshape(lam1, (-1,)), n, 0)
-    l2 = _col("lam2", np.reshape(lam2, (-1,)), n, 0)
-    rt = runtime()
-    npad = rt.padded(n)
-    pad1 = lambda v: np.concatenate([v, np.zeros(npad - n, np.float32)])
+    rt, n, npad, lobes = _two_lobes(axis1, lam1, axis2, lam2)
     out = rt.buffer(nbytes=npad * 4)
     rt.run("probe", rt.kernel("probe", "probe_sg_product_integral"), (npad // rt.vw,), None, np.int32(npad),
-           np.int32(bool(approximate)), rt.buffer(rt.soa(a1, npad)), rt.buffer(pad1(l1)), rt.buffer(rt.soa(a2, npad)),
-           rt.buffer(pad1(l2)), out)
+           np.int32(bool(approximate)), *lobes, out)
     res = rt.read(out, (npad,))[:n]
     rt.events.clear()
     return res
