@@ -61,10 +61,11 @@ inline real sg_product_integral(real3 xi1, real lam1, real3 xi2, real lam2) {
 }
 
 /* Iwasaki et al. 2012 approximation for sharp lobes (§1.5):
-   2 pi G(xi1; xi2, lam1 lam2 / (lam1 + lam2)) / (lam1 + lam2). */
+   2 pi G(xi1; xi2, lam1 lam2 / (lam1 + lam2)) / (lam1 + lam2), capped at 4 pi, the largest
+   value the true integral takes (G1 G2 <= 1), so wide lobes (lam -> 0) stay finite. */
 inline real sg_product_integral_approx(real3 xi1, real lam1, real3 xi2, real lam2) {
     real s = fmax(lam1 + lam2, FLT_MIN);
-    return 2.0f * M_PI_F * sg_eval(xi1, xi2, lam1 * lam2 / s) / s;
+    return fmin(2.0f * M_PI_F * sg_eval(xi1, xi2, lam1 * lam2 / s) / s, 4.0f * M_PI_F);
 }
 
 /* Interpolation factor s(z, lam) of the hemispherical integral (Tokuyoshi 2022; §1.6). */
@@ -205,10 +206,15 @@ inline sg_frame sg_make_frame(real3 n, real3 v) {
     sg_frame f;
     f.n = n;
     f.wz = fmax(r3_dot(n, v), SG_WZ_MIN);
-    real3 vxy = r3_sub(v, r3_mul(n, r3_dot(n, v)));
-    f.wxy = sqrt(fmax(1.0f - f.wz * f.wz, 0.0f));
-    f.e1 = r3_normalize_or(vxy, sg_tangent(n));
-    f.e2 = r3_cross(n, f.e1);
+    /* |n x v| = sin(theta) keeps full precision near normal incidence, where sqrt(1 - wz^2)
+       turns the rounding of n.v (1 - 6e-8) into a tilt of 3.5e-4; e1 = e2 x n is orthogonal to n
+       by construction (normalising v - n (n.v) would normalise rounding noise). */
+    real3 c = r3_cross(n, v);
+    real s2 = r3_dot(c, c);
+    real3 t = sg_tangent(n);
+    f.e2 = r3_select(r3_mul(c, rsqrt(fmax(s2, FLT_MIN))), r3_cross(n, t), s2 <= FLT_MIN);
+    f.e1 = r3_cross(f.e2, n);
+    f.wxy = sqrt(s2);
     f.r = r3_add(r3_mul(f.e1, -f.wxy), r3_mul(n, f.wz));   /* reflect(-v, n) */
     return f;
 }
