@@ -207,13 +207,13 @@ inline sg_frame sg_make_frame(real3 n, real3 v) {
     f.n = n;
     f.wz = fmax(r3_dot(n, v), SG_WZ_MIN);
     /* |n x v| = sin(theta) keeps full precision near normal incidence, where sqrt(1 - wz^2)
-       turns the rounding of n.v (1 - 6e-8) into a tilt of 3.5e-4; e1 = e2 x n is orthogonal to n
-       by construction (normalising v - n (n.v) would normalise rounding noise). */
+       turns the rounding of n.v (1 - 6e-8) into a tilt of 3.5e-4. */
     real3 c = r3_cross(n, v);
     real s2 = r3_dot(c, c);
-    real3 t = sg_tangent(n);
-    f.e2 = r3_select(r3_mul(c, rsqrt(fmax(s2, FLT_MIN))), r3_cross(n, t), s2 <= FLT_MIN);
-    f.e1 = r3_cross(f.e2, n);
+    /* At v == n, c is rounding noise (contracted products), not orthogonal to n: only its
+       component across n is used, and e2 is rebuilt from e1, so the frame is orthonormal. */
+    f.e1 = r3_normalize_or(r3_cross(c, n), sg_tangent(n));
+    f.e2 = r3_cross(n, f.e1);
     f.wxy = sqrt(s2);
     f.r = r3_add(r3_mul(f.e1, -f.wxy), r3_mul(n, f.wz));   /* reflect(-v, n) */
     return f;
