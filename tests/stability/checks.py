@@ -815,7 +815,9 @@ def shading_model(vs, x, nrm, v, kd, ks, rough, methods=METHODS[0], smith="corre
     """The float64 model of shade_points for a one-VSGL set at float32 receivers, with its float32
     error bound and the known-problem masks. Returns a dict:
     want_d, want_s: (N, 3) float64 model (tests/stability/shading_oracle.py);
-    bound_d, bound_s: 4 S + 64 EPS |value| + ERF_ULP x scale + FLT_MIN, where S is the model's spread
+    bound_d, bound_s: 4 S + 64 EPS |value| + ERF_ULP x scale + FLT_MIN (glossy NDF filtering where
+      the half vector's float32 direction error 4 EPS/|v + xi_in| exceeds 1/10 of the filtered NDF's
+      width: at least the value with the NDF at its peak), where S is the model's spread
       under float32-sized perturbations (2 + `draws` draws: all signs + and all - at full size, then
       random signs with sizes U(1/2, 1): mu - x by
       2 EPS |mu - x| (the inputs are exact float32s; the subtraction rounds to its own ulp), variance, sharpness, axes, normal and view by 2 EPS, and 2-8 EPS uniform in the
@@ -870,6 +872,15 @@ def shading_model(vs, x, nrm, v, kd, ks, rough, methods=METHODS[0], smith="corre
     scale_d, scale_s = _part_scales(m32, v32, lob, x64, n64, vv64, kd, ks, rough, gm, smith)
     out["bound_d"] = 4 * spread_d + 64 * EPS * want_d + ERF_ULP * scale_d + FLT_MIN
     out["bound_s"] = 4 * spread_s + 64 * EPS * want_s + ERF_ULP * scale_s + FLT_MIN
+    if gm == "ndf_filtering":
+        # where v + xi_in nearly vanishes (light from straight behind the view) the float32 inputs fix
+        # h = normalize(v + xi) only to ~4 EPS/|v + xi| rad; where that exceeds 1/10 of the filtered
+        # NDF's width sqrt(min A) only 0 <= value <= its value with the NDF at its peak is required
+        # (the exact singular point is HALF_VECTOR in test_hard_cases)
+        ill = trace["hsens"] > 0.1
+        if ill.any():
+            _, peak = SO.shade_one(m32, v32, lob, x64, n64, vv64, kd, ks, rough, dm, gm, smith, h_peak=True)
+            out["bound_s"] = np.where(ill[:, None], np.maximum(out["bound_s"], peak * (1 + 1e-4)), out["bound_s"])
     # an intermediate of the evaluation chain below FLT_MIN while the result is a normal float
     out["uf_d"] = (trace["low_d"] < FLT_MIN) & (want_d.max(1) >= FLT_MIN)
     out["uf_s"] = (trace["low_s"] < FLT_MIN) & (want_s.max(1) >= FLT_MIN)
@@ -1047,7 +1058,8 @@ def check_shading_distance(rng, n, methods=METHODS[0], smith="correlated"):
     d0 = 10 sigma max(1, sqrt(lam_max)), so lam_p >= 100 max(1, lam) and xi_in ~ xi_p), with a fixed
     normal and view per ray: the diffuse part is non-increasing in the
     distance (irradiance falls off; 1e-5 relative slack for rounding + FLT_MIN; pairs where the
-    float64 model has a subnormal intermediate count against KNOWN "underflow-chain"), and finite."""
+    float64 model has a subnormal intermediate count against KNOWN "underflow-chain"; pairs deep in
+    the below-horizon tail, under 1e-6 of the point-light irradiance, are not compared), and finite."""
     dm, gm = methods
     rep = Report(f"shade_points distance[{dm},{gm},{smith}]")
     scale = 10.0 ** rng.uniform(-6, 6)
@@ -1083,7 +1095,12 @@ def check_shading_distance(rng, n, methods=METHODS[0], smith="correlated"):
     uf = (trace["low_d"] < FLT_MIN).reshape(rays, 64)
     rep.require("finite", np.isfinite(d).all(1) & np.isfinite(s.reshape(rays, 64, 3)).all((1, 2)) & ok_range.reshape(
         rays, 64).all(1), ray=u, normal=nrm)
-    dec = np.diff(d, axis=1) <= 1e-5 * d[:, :-1] + FLT_MIN
+    # Deep in Psi's below-horizon tail (diffuse < 1e-6 of the point-light irradiance c/(pi d^2)) the
+    # value changes by O(1) for a 1-ulp change of the light direction (lam z dz, lam up to 2^41): the
+    # order of two such values is not determined by float32 inputs, so those pairs are not compared.
+    cmax = max(float(np.max(vs.diffuse.intensity[0])), float(np.max(vs.specular.intensity[0])))
+    lit = d >= 1e-6 * cmax / (math.pi * t[None, :] ** 2)
+    dec = (np.diff(d, axis=1) <= 1e-5 * d[:, :-1] + FLT_MIN) | ~(lit[:, 1:] & lit[:, :-1])
     first = np.argmin(dec, axis=1)
     # a subnormal intermediate (KNOWN "underflow-chain") costs the result its relative precision
     uf_pair = (uf[:, 1:] | uf[:, :-1])[np.arange(rays), first] & ~dec.all(1)

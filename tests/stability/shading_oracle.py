@@ -132,13 +132,15 @@ def device_alpha(roughness):
     return np.maximum(r * r, np.float32(ALPHA_MIN)).astype(np.float64)
 
 
-def glossy_ndf(f, alpha, xi, lam, factors=False, jitter=None):
+def glossy_ndf(f, alpha, xi, lam, factors=False, jitter=None, h_peak=False, info=None):
     """int G(w; xi, lam) f_s(w, v) max(n.w, 0) dw / k_s by NDF filtering, isotropic alpha (§5.4c):
     Sigma = diag(at2 + 1/(2 lam), at2 + 1/(2 lam w_z^2)) in (e1, e2) (steps 1-3, M = J J^T with
     J = R_phi diag(1/2, 1/(2 w_z))), A = Sigma/(1 + Sigma) (step 5), p = D_A(h)/(4 sqrt(A_1 w_xy^2 + w_z^2))
     at h = normalize(v + xi) (symmetric GGX, step 6), V = V_H(n.q/|q|, |q|) with q = lam_R r + lam xi
     (step 7), result 4 pi E(-2 lam) p V (step 8). Not capped at FLT_MAX (sg.h caps it; the check
-    tells results changed by that cap apart)."""
+    tells results changed by that cap apart). h_peak: D at its peak (the value's upper bound over
+    every h), for views where h = normalize(v + xi) is not determined by float32 inputs. info (a
+    dict) receives hsens, the half vector's float32 direction error over the NDF's width."""
     a2 = np.minimum(_jit(np.asarray(alpha, np.float64) ** 2, jitter), 1.0)   # alpha <= 1: so is its square
     lam = np.asarray(lam, np.float64)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -150,8 +152,15 @@ def glossy_ndf(f, alpha, xi, lam, factors=False, jitter=None):
     L1, L2, L3 = _dot(xi, f["e1"]), _dot(xi, f["e2"]), _dot(xi, f["n"])
     # v + xi = 0 (light exactly opposite the view): h is undefined; the device falls back to the
     # normal (h = (0, 0, 1) in the frame, r3_normalize_or below |h|^2 = FLT_MIN), and so does the model
-    h = _normalize_or(np.stack([f["wxy"] + L1, L2, f["wz"] + L3], -1), np.array([0.0, 0.0, 1.0]), AXIS_FALLBACK_LAM)
+    hv = np.stack([f["wxy"] + L1, L2, f["wz"] + L3], -1)
+    h = _normalize_or(hv, np.array([0.0, 0.0, 1.0]), AXIS_FALLBACK_LAM)
+    if info is not None:
+        # the half vector's float32 direction error (~4 EPS/|v + xi|) over the filtered NDF's width
+        with np.errstate(divide="ignore"):
+            info["hsens"] = 4 * EPS / np.linalg.norm(hv, axis=-1) / np.sqrt(np.minimum(A1, A2))
     q = h[..., 0] ** 2 / A1 + h[..., 1] ** 2 / A2 + h[..., 2] ** 2
+    if h_peak:                                # the NDF at its peak, the largest D over all h (A <= 1)
+        q = np.ones_like(q)
     D = 1 / (np.pi * np.sqrt(A1 * A2) * q * q)
     p = D / (4 * np.sqrt(A1 * f["wxy"] ** 2 + f["wz"] ** 2))
     with np.errstate(divide="ignore"):
@@ -207,7 +216,8 @@ AXIS_FALLBACK_LAM = float(np.sqrt(np.float64(FLT_MIN)))
 
 
 def shade_one(mean, variance, lobes, x, n, v, kd, ks, roughness, diffuse_method="accurate",
-              glossy_method="ndf_filtering", smith="correlated", fallback=None, jitter=None, trace=None):
+              glossy_method="ndf_filtering", smith="correlated", fallback=None, jitter=None, trace=None,
+              h_peak=False):
     """(diffuse (N,3), glossy (N,3)) float64 radiance from one VSGL at N receivers (§5.5).
     lobes: [(axis (3,), lam, intensity (3,))]; a lobe of zero intensity contributes exactly 0 (§7 #19).
     fallback: None uses the normal as the axis where lam_in <= AXIS_FALLBACK_LAM (as the device);
@@ -217,8 +227,10 @@ def shade_one(mean, variance, lobes, x, n, v, kd, ks, roughness, diffuse_method=
     alpha^2/(1 - alpha^2), which cancel there.)
     trace (a dict): receives low_d / low_s, per receiver the smallest positive intermediate of the
     device's evaluation chain (e^{log_a}, amp, Psi or the glossy factors, x c), to tell results lost
-    to an intermediate float32 underflow (§7 #18) from other errors, and high, the largest
-    intermediate (amp, glossy factor, a lobe's contribution), for those beyond FLT_MAX."""
+    to an intermediate float32 underflow (§7 #18) from other errors, high, the largest
+    intermediate (amp, glossy factor, a lobe's contribution), for those beyond FLT_MAX, and hsens
+    (NDF filtering), the largest float32 direction error of h = normalize(v + xi) over the filtered
+    NDF's width among the lit lobes."""
     x = np.asarray(x, np.float64)
     alpha = np.broadcast_to(device_alpha(roughness), x.shape[:-1])
     f = frame(n, v, jitter)
@@ -241,7 +253,10 @@ def shade_one(mean, variance, lobes, x, n, v, kd, ks, roughness, diffuse_method=
         xi = np.where(use_fb[..., None], f["n"], _normalize_or(L["axis"], f["n"]))
         ps = psi(_dot(f["n"], xi), L["lam"], diffuse_method)
         if glossy_method == "ndf_filtering":
-            gl, gf = glossy_ndf(f, alpha, xi, L["lam"], factors=True, jitter=jitter)
+            info = {}
+            gl, gf = glossy_ndf(f, alpha, xi, L["lam"], factors=True, jitter=jitter, h_peak=h_peak, info=info)
+            if trace is not None:
+                trace["hsens"] = np.maximum(trace.get("hsens", 0.0), np.where(np.sum(c) > 0, info["hsens"], 0.0))
         else:
             gl, gf = glossy_asg(f, alpha, xi, L["lam"], smith == "separable", factors=True,
                                 fallback=True if fallback is None else bool(fallback), jitter=jitter)
@@ -260,6 +275,7 @@ def shade_one(mean, variance, lobes, x, n, v, kd, ks, roughness, diffuse_method=
             high = np.maximum.reduce([high, L["amp"], gl, np.abs(ts) * np.max(c), np.abs(td) * np.max(c)])
     if trace is not None:
         trace["low_d"], trace["low_s"], trace["high"] = low_d, low_s, high
+        trace["hsens"] = np.broadcast_to(trace.get("hsens", 0.0), x.shape[:-1])
     return out_d * np.asarray(kd, np.float64), out_s * np.asarray(ks, np.float64)
 
 
