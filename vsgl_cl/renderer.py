@@ -3,6 +3,7 @@ device buffers, the Embree scene) and runs the pipeline stages in one direction.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -144,7 +145,6 @@ class Renderer:
 
 
 def _with_run(effects, ran, skipped):
-    from dataclasses import replace
     return replace(effects, ran=tuple(ran), skipped=tuple(effects.skipped) + tuple(skipped))
 
 
