@@ -126,27 +126,46 @@ class Tracer:
     def surface(self, origins, dirs):
         """Trace rays and return the surface they hit, normals flipped toward the ray origin.
 
-        -> (hit (n,) bool, position, shading normal, geometric normal (n,3) float64, material (n,))."""
+        -> (hit (n,) bool, position, shading normal, geometric normal (n,3) float64, material (n,)).
+
+        Per-triangle data (corner, edges, unit geometric normal, float64 corner normals) is built
+        once (_surface_table) and gathered per hit with one np.take into coordinate planes; the
+        float64 operations are the same, on the same values and in the same order, as computing
+        them per ray, so the results are identical to that, only about twice as fast."""
         t, prim, u, v = self.intersect(origins, dirs)
         hit = prim >= 0
         p = np.where(hit, prim, 0)
-        u, v = u.astype(np.float64)[:, None], v.astype(np.float64)[:, None]
-        tri = self.triangles[p]
+        g = np.take(self._surface_table(), p, axis=1)   # (21, n) planes
+        u, v = u.astype(np.float64), v.astype(np.float64)
         # v0 + u e1 + v e2, not (1-u-v) v0 + ...: the float32 weight 1-u-v times a coordinate
         # far from the origin would lose ~ulp(1) * |v0|.
-        pos = tri[:, 0] + u * (tri[:, 1] - tri[:, 0]) + v * (tri[:, 2] - tri[:, 0])
-        w = np.concatenate([1.0 - u - v, u, v], axis=1)[:, :, None]
-        ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
-        ns = np.sum(w * self.scene.normals[p].astype(np.float64), axis=1)
-        ns /= np.maximum(np.linalg.norm(ns, axis=1, keepdims=True), 1e-300)
+        pos = g[0:3] + u * g[3:6]
+        pos += v * g[6:9]
+        ng = g[9:12]
+        ns = (1.0 - u - v) * g[12:15]
+        ns += u * g[15:18]
+        ns += v * g[18:21]
+        ns /= np.maximum(np.sqrt(ns[0] * ns[0] + ns[1] * ns[1] + ns[2] * ns[2]), 1e-300)
         # Shading normal on the geometric side first, then both toward the ray origin (two-sided).
-        ns *= np.where(np.sum(ns * ng, axis=1) < 0, -1.0, 1.0)[:, None]
-        side = np.where(np.sum(ng * np.asarray(dirs, np.float64), axis=1) > 0, -1.0, 1.0)[:, None]
+        d = np.asarray(dirs, np.float64).reshape(-1, 3)
+        side = np.where(ng[0] * d[:, 0] + ng[1] * d[:, 1] + ng[2] * d[:, 2] > 0, -1.0, 1.0)
+        ns *= np.where(ns[0] * ng[0] + ns[1] * ng[1] + ns[2] * ng[2] < 0, -side, side)
         ng *= side
-        ns *= side
-        mat = np.where(hit, self.scene.tri_material[p], -1).astype(np.int32)
-        return hit, pos, ns, ng, mat
+        mat = np.where(hit, np.take(self.scene.tri_material, p), -1).astype(np.int32)
+        return hit, np.ascontiguousarray(pos.T), np.ascontiguousarray(ns.T), np.ascontiguousarray(ng.T), mat
+
+    def _surface_table(self):
+        """(21, T) float64 planes per triangle: corner v0, edges e1 = v1 - v0 and e2 = v2 - v0,
+        the unit geometric normal e1 x e2 / |e1 x e2| and the three corner normals; built on first use."""
+        tab = getattr(self, "_table", None)
+        if tab is None:
+            tri = np.asarray(self.triangles, np.float64)
+            e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+            ng = np.cross(e1, e2)
+            ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+            nrm = np.asarray(self.scene.normals, np.float64).reshape(-1, 9)
+            tab = self._table = np.ascontiguousarray(np.concatenate([tri[:, 0], e1, e2, ng, nrm], axis=1).T)
+        return tab
 
     def close(self):
         if self._pool is not None:
