@@ -113,163 +113,16 @@ __kernel void copy_probe(__global const real *src, __global real *dst) {
 #define OP_native_sin(x) native_sin(PRE(x))
 
 /* ------------------------------------------------------------------------------------------ */
-/* Candidate replacements in plain arithmetic (the pip PoCL 3.0-rc2 runs several built-ins far
-   below the FMA rate; PLATFORM_NOTES.md). kernel_bench measures their cost beside the built-ins,
-   their accuracy against float64, and sg_shading.cl rebuilt with them (the block between the
-   markers is prepended to that source; nothing of the pipeline is edited).
-   BEGIN CANDIDATES */
-#ifndef VSGL_BENCH_CANDIDATES
-#define VSGL_BENCH_CANDIDATES
-#define CAND __attribute__((overloadable)) inline
+/* The plain-arithmetic forms of pmath.h (included by common.h), beside the built-ins. */
 
-/* max / min / select by a comparison and the ternary operator (one compare + one blend). NaN:
-   cand_max(NaN, y) = y as fmax, but cand_max(x, NaN) = NaN (fmax gives x). */
-#define CAND_SCALAR_AND_VECTOR(T, M)                                                               \
-    CAND T cand_max(T a, T b) { return a > b ? a : b; }                                           \
-    CAND T cand_min(T a, T b) { return a < b ? a : b; }                                           \
-    CAND T cand_clamp(T x, T lo, T hi) { return cand_min(cand_max(x, lo), hi); }                  \
-    CAND T cand_select(T a, T b, M c) { return c ? b : a; }
-CAND_SCALAR_AND_VECTOR(float, int)
-#if VW > 1
-CAND_SCALAR_AND_VECTOR(real, rmask)
-CAND real cand_max(real a, float b) { return cand_max(a, (real)(b)); }
-CAND real cand_min(real a, float b) { return cand_min(a, (real)(b)); }
-CAND real cand_clamp(real x, float lo, float hi) { return cand_clamp(x, (real)(lo), (real)(hi)); }
-#endif
-
-#if VW == 1
-#define AS_INTS(x) as_int(x)
-#define AS_REALS(x) as_float(x)
-#else
-#define AS_INTS(x) CAT(as_int, VW)(x)
-#define AS_REALS(x) CAT(as_float, VW)(x)
-#endif
-
-/* exp: Cody-Waite reduction x = n ln2 + r (n by the 1.5 * 2^23 rounding trick, no rint()), the
-   Cephes expf polynomial on |r| <= ln2/2 (~1 ulp), 2^n as two exponent-bit factors (n up to
-   128). Results below FLT_MIN flush to 0 (no denormals); above 88.72 give +inf. */
-#define CAND_EXP(T, I, ASI, ASR)                                                                   \
-    CAND T cand_exp(T x) {                                                                        \
-        T xc = cand_min(cand_max(x, -87.33654f), 88.72283f);                                      \
-        T t = xc * 1.44269504088896341f + 12582912.0f;                                            \
-        T n = t - 12582912.0f;                                                                    \
-        T r = xc - n * 0.693359375f;                                                              \
-        r = r - n * -2.12194440e-4f;                                                              \
-        T p = 1.9875691500e-4f;                                                                   \
-        p = p * r + 1.3981999507e-3f;                                                             \
-        p = p * r + 8.3334519073e-3f;                                                             \
-        p = p * r + 4.1665795894e-2f;                                                             \
-        p = p * r + 1.6666665459e-1f;                                                             \
-        p = p * r + 5.0000001201e-1f;                                                             \
-        p = p * (r * r) + r + 1.0f;                                                               \
-        I ni = ASI(t) - 0x4B400000;                                                               \
-        I h = ni >> 1;                                                                            \
-        T y = p * ASR((h + 127) << 23) * ASR((ni - h + 127) << 23);                               \
-        y = cand_select(y, (T)(0.0f), x < -87.33654f);                                            \
-        return cand_select(y, (T)(INFINITY), x > 88.72283f);                                      \
-    }
-CAND_EXP(float, int, as_int, as_float)
-#if VW > 1
-CAND_EXP(real, rmask, AS_INTS, AS_REALS)
-#endif
-
-/* expm1: Taylor series to x^9 on |x| < ln 2 (truncation < 1.1e-8 relative), exp(x) - 1 outside
-   (no cancellation there: |exp(x) - 1| >= 1/2). */
-#define CAND_EXPM1(T)                                                                              \
-    CAND T cand_expm1(T x) {                                                                      \
-        T p = x * (1.0f / 362880.0f) + (1.0f / 40320.0f);                                         \
-        p = p * x + (1.0f / 5040.0f);                                                             \
-        p = p * x + (1.0f / 720.0f);                                                              \
-        p = p * x + (1.0f / 120.0f);                                                              \
-        p = p * x + (1.0f / 24.0f);                                                               \
-        p = p * x + (1.0f / 6.0f);                                                                \
-        p = p * x + 0.5f;                                                                         \
-        p = p * (x * x) + x;                                                                      \
-        return cand_select(cand_exp(x) - 1.0f, p, x > -0.693147f && x < 0.693147f);               \
-    }
-CAND_EXPM1(float)
-#if VW > 1
-CAND_EXPM1(real)
-#endif
-
-/* erfc: Numerical Recipes' erfcc (Chebyshev fit, fractional error < 1.2e-7 for all x) with
-   t = 1/(1 + |x|/2); erfc(-x) = 2 - erfc(x). erf: the odd Taylor series to x^15 on |x| < 1/2
-   (relative accuracy where erf -> 0), 1 - erfc(|x|) with the sign of x outside. */
-#define CAND_ERF(T)                                                                                \
-    CAND T cand_erfc(T x) {                                                                       \
-        T z = cand_select(x, -x, x < 0.0f);                                                       \
-        T t = 1.0f / (0.5f * z + 1.0f);                                                           \
-        T p = t * 0.17087277f - 0.82215223f;                                                      \
-        p = p * t + 1.48851587f;                                                                  \
-        p = p * t - 1.13520398f;                                                                  \
-        p = p * t + 0.27886807f;                                                                  \
-        p = p * t - 0.18628806f;                                                                  \
-        p = p * t + 0.09678418f;                                                                  \
-        p = p * t + 0.37409196f;                                                                  \
-        p = p * t + 1.00002368f;                                                                  \
-        p = p * t - 1.26551223f;                                                                  \
-        T r = t * cand_exp(p - z * z);                                                            \
-        return cand_select(r, 2.0f - r, x < 0.0f);                                                \
-    }                                                                                             \
-    CAND T cand_erf(T x) {                                                                        \
-        T s = x * x;                                                                              \
-        T p = s * -1.3227513e-5f + 1.0683761e-4f;                                                 \
-        p = p * s - 7.5757576e-4f;                                                                \
-        p = p * s + 4.6296296e-3f;                                                                \
-        p = p * s - 2.3809524e-2f;                                                                \
-        p = p * s + 0.1f;                                                                         \
-        p = p * s - 0.33333333f;                                                                  \
-        p = p * s + 1.0f;                                                                         \
-        p = p * (x * 1.1283791671f);                                                              \
-        T z = cand_select(x, -x, x < 0.0f);                                                       \
-        T q = 1.0f - cand_erfc(z);                                                                \
-        q = cand_select(q, -q, x < 0.0f);                                                         \
-        return cand_select(q, p, z < 0.5f);                                                       \
-    }
-CAND_ERF(float)
-#if VW > 1
-CAND_ERF(real)
-#endif
-
-/* vmf_sharpness_to_axis_length (sg.h, §1.7) without atan2 and sin: for lam <= 8 the root of
-   x^3 - lam x^2 - 3x + lam in [0, 1] from the rational guess lam (lam + 1)/(lam^2 + 2 lam + 3)
-   (relative error < 8.1e-2, exact slopes at 0 and infinity) and two Newton steps (quadratic:
-   8e-2 -> 5e-5 -> 1e-10); above 8 the 1 - e form of sg.h unchanged (2 = SG_BANERJEE_SPLIT 8,
-   33554432 = SG_BANERJEE_CUTOFF). */
-#define CAND_VMF(T)                                                                                \
-    CAND T cand_vmf_axis_length(T lam) {                                                          \
-        T r = lam * (lam + 1.0f) / ((lam + 2.0f) * lam + 3.0f);                                   \
-        for (int k = 0; k < 2; ++k) {                                                             \
-            T g = r * (r * r - 3.0f) + lam * ((1.0f - r) * (1.0f + r));                           \
-            T dg = 3.0f * r * r - 2.0f * lam * r - 3.0f;                                          \
-            r = cand_clamp(r - g / cand_select(dg, (T)(-1.0f), dg == 0.0f), 0.0f, 1.0f);          \
-        }                                                                                         \
-        T il = 1.0f / cand_max(lam, 1.0f);                                                        \
-        T e = il - 0.5f * il * il;                                                                \
-        for (int k = 0; k < 2; ++k) {                                                             \
-            T h = lam * e * (2.0f - e) - (2.0f + e * e * (e - 3.0f));                             \
-            T dh = lam * (2.0f - 2.0f * e) + e * (6.0f - 3.0f * e);                               \
-            e -= h / dh;                                                                          \
-        }                                                                                         \
-        r = cand_select(r, cand_clamp(1.0f - e, 0.0f, 1.0f), lam > 8.0f);                         \
-        return cand_select(r, (T)(1.0f), lam > 33554432.0f);                                      \
-    }
-CAND_VMF(float)
-#if VW > 1
-CAND_VMF(real)
-#endif
-
-#endif
-/* END CANDIDATES */
-
-#define OP_cand_max(x) cand_max(PRE(x), cv)
-#define OP_cand_min(x) cand_min(PRE(x), cv)
-#define OP_cand_clamp(x) cand_clamp(PRE(x), -cv, cv)
-#define OP_cand_select(x) cand_select(PRE(x), cv, PRE(x) > cv)
-#define OP_cand_exp(x) cand_exp(PRE(x))
-#define OP_cand_expm1(x) cand_expm1(PRE(x))
-#define OP_cand_erf(x) cand_erf(PRE(x))
-#define OP_cand_erfc(x) cand_erfc(PRE(x))
+#define OP_plain_max(x) plain_max(PRE(x), cv)
+#define OP_plain_min(x) plain_min(PRE(x), cv)
+#define OP_plain_clamp(x) plain_clamp(PRE(x), -cv, cv)
+#define OP_plain_select(x) plain_select(PRE(x), cv, PRE(x) > cv)
+#define OP_plain_exp(x) plain_exp(PRE(x))
+#define OP_plain_expm1(x) plain_expm1(PRE(x))
+#define OP_plain_erf(x) plain_erf(PRE(x))
+#define OP_plain_erfc(x) plain_erfc(PRE(x))
 
 #define BUILTIN_BENCH(name)                                                                         \
     __kernel void bi_##name(int iters, float a, float b, float c, __global const float *init,       \
@@ -320,17 +173,17 @@ BUILTIN_BENCH(native_rsqrt)
 BUILTIN_BENCH(native_recip)
 BUILTIN_BENCH(native_divide)
 BUILTIN_BENCH(native_sin)
-BUILTIN_BENCH(cand_max)
-BUILTIN_BENCH(cand_min)
-BUILTIN_BENCH(cand_clamp)
-BUILTIN_BENCH(cand_select)
-BUILTIN_BENCH(cand_exp)
-BUILTIN_BENCH(cand_expm1)
-BUILTIN_BENCH(cand_erf)
-BUILTIN_BENCH(cand_erfc)
+BUILTIN_BENCH(plain_max)
+BUILTIN_BENCH(plain_min)
+BUILTIN_BENCH(plain_clamp)
+BUILTIN_BENCH(plain_select)
+BUILTIN_BENCH(plain_exp)
+BUILTIN_BENCH(plain_expm1)
+BUILTIN_BENCH(plain_erf)
+BUILTIN_BENCH(plain_erfc)
 
 /* ------------------------------------------------------------------------------------------ */
-/* Elementwise evaluation for the accuracy check of the candidates against the built-ins and
+/* Elementwise evaluation for the accuracy check of the plain forms against the built-ins and
    float64 (kernel_bench.ACCURACY_OPS gives the codes). */
 __kernel void eval_fn(int n, int op, __global const float *x, __global float *y) {
     int i = get_global_id(0);
@@ -338,23 +191,22 @@ __kernel void eval_fn(int n, int op, __global const float *x, __global float *y)
     real v = VLOAD(i, x), r;
     switch (op) {
         case 0: r = exp(v); break;
-        case 1: r = cand_exp(v); break;
+        case 1: r = plain_exp(v); break;
         case 2: r = expm1(v); break;
-        case 3: r = cand_expm1(v); break;
+        case 3: r = plain_expm1(v); break;
         case 4: r = erf(v); break;
-        case 5: r = cand_erf(v); break;
+        case 5: r = plain_erf(v); break;
         case 6: r = erfc(v); break;
-        default: r = cand_erfc(v); break;
+        default: r = plain_erfc(v); break;
     }
     VSTORE(r, i, y);
 }
 
-/* vmf_sharpness_to_axis_length as sg.h has it (which = 0) and its trig-free candidate (1), for
-   their cost and agreement (rsm_mip.cl's rsm_moments calls it once per texel, at VW = 1). */
+/* vmf_sharpness_to_axis_length of sg.h, for its cost (rsm_mip.cl's rsm_moments calls it once per
+   texel, at VW = 1). */
 #include "sg.h"
-__kernel void vmf_axis_length(int n, int which, __global const float *x, __global float *y) {
+__kernel void vmf_axis_length(int n, __global const float *x, __global float *y) {
     int i = get_global_id(0);
     if (i * VW >= n) return;
-    real v = VLOAD(i, x);
-    VSTORE(which ? cand_vmf_axis_length(v) : vmf_sharpness_to_axis_length(v), i, y);
+    VSTORE(vmf_sharpness_to_axis_length(VLOAD(i, x)), i, y);
 }

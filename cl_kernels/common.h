@@ -31,13 +31,17 @@ typedef int rmask;   /* the type of a comparison of two reals */
 #define VLOAD(i, p) ((p)[i])
 #define VSTORE(v, i, p) ((p)[i] = (v))
 #define VLOAD_UCHAR(i, p) ((float)(p)[i])
+#define RANY(m) (m)   /* a scalar comparison is 0 or 1: any() would test its sign bit */
 #else
 typedef CAT(float, VW) real;
 typedef CAT(int, VW) rmask;
 #define VLOAD(i, p) CAT(vload, VW)(i, p)
 #define VSTORE(v, i, p) CAT(vstore, VW)(v, i, p)
 #define VLOAD_UCHAR(i, p) CAT(convert_float, VW)(CAT(vload, VW)(i, p))
+#define RANY(m) any(m)
 #endif
+
+#include "pmath.h"
 
 /* A 3-vector of VW lanes, structure-of-arrays. */
 typedef struct { real x, y, z; } real3;
@@ -53,12 +57,12 @@ inline real3 r3_cross(real3 a, real3 b) {
     return r3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
 inline real3 r3_select(real3 a, real3 b, rmask c) {
-    return r3(select(a.x, b.x, c), select(a.y, b.y, c), select(a.z, b.z, c));
+    return r3(pm_select(a.x, b.x, c), pm_select(a.y, b.y, c), pm_select(a.z, b.z, c));
 }
 /* Unit vector, or `fallback` where the vector is (numerically) zero: no 0/0. */
 inline real3 r3_normalize_or(real3 v, real3 fallback) {
     real l2 = r3_dot(v, v);
-    real3 n = r3_mul(v, rsqrt(fmax(l2, FLT_MIN)));
+    real3 n = r3_mul(v, rsqrt(pm_max(l2, FLT_MIN)));
     return r3_select(n, fallback, l2 <= FLT_MIN);
 }
 /* Load / store VW consecutive entries of three SoA planes of `n` floats each. */
@@ -99,7 +103,7 @@ inline real_material load_materials(__global const float4 *materials, __global c
     real_material r;
     r.kd = r3(VLOAD(0, kr), VLOAD(0, kg), VLOAD(0, kb));
     r.ks = r3(VLOAD(0, sr), VLOAD(0, sg), VLOAD(0, sb));
-    r.alpha = fmax(VLOAD(0, al), ALPHA_MIN);
+    r.alpha = pm_max(VLOAD(0, al), ALPHA_MIN);
     r.separable = VLOAD(0, se) > 0.5f;
     r.valid = VLOAD(0, va) > 0.5f;
     return r;

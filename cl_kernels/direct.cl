@@ -6,9 +6,9 @@
 
 /* Linear-in-angle spot falloff: 1 inside the beam, 0 outside the cutoff (SCENE_FORMAT.md). */
 inline real spot_falloff(real cos_theta, float cutoff, float beam) {
-    real theta = acos(clamp(cos_theta, -1.0f, 1.0f));
-    if (cutoff > beam) return clamp((cutoff - theta) / (cutoff - beam), 0.0f, 1.0f);
-    return select((real)0.0f, (real)1.0f, theta <= cutoff);
+    real theta = acos(pm_clamp(cos_theta, -1.0f, 1.0f));
+    if (cutoff > beam) return pm_clamp((cutoff - theta) / (cutoff - beam), 0.0f, 1.0f);
+    return pm_select((real)0.0f, (real)1.0f, theta <= cutoff);
 }
 
 __kernel void direct_light(int npix, int nlights,
@@ -34,16 +34,16 @@ __kernel void direct_light(int npix, int nlights,
             e = (real)1.0f;
         } else {
             real3 d = r3_sub(r3s(lp), x);
-            real d2 = fmax(r3_dot(d, d), FLT_MIN);
+            real d2 = pm_max(r3_dot(d, d), FLT_MIN);
             wi = r3_mul(d, rsqrt(d2));
             real fall = type == LIGHT_SPOT ? spot_falloff(-r3_dot(wi, r3s(axis)), h.y, h.z) : (real)1.0f;
             e = fall / d2;
         }
-        real cosi = fmax(r3_dot(n, wi), 0.0f);
+        real cosi = pm_max(r3_dot(n, wi), 0.0f);
         real3 f = brdf_eval(m, n, wi, wo);
         real s = e * cosi * vis;
         sum = r3_add(sum, r3(f.x * (s * inten.x), f.y * (s * inten.y), f.z * (s * inten.z)));
     }
-    real ok = select((real)0.0f, (real)1.0f, m.valid);
+    real ok = pm_select((real)0.0f, (real)1.0f, m.valid);
     r3_store(r3_mul(sum, ok), i, npix, out);
 }

@@ -9,9 +9,9 @@
 inline real ggx_d(real3 n, real3 h, real a2) {
     real nh = r3_dot(n, h);
     real3 c = r3_cross(n, h);
-    real t = fmax(r3_dot(c, c) + a2 * nh * nh, FLT_MIN);
-    real d = fmin(a2 / (M_PI_F * t * t), FLT_MAX);
-    return select((real)0.0f, d, nh > 0.0f);
+    real t = pm_max(r3_dot(c, c) + a2 * nh * nh, FLT_MIN);
+    real d = pm_min(a2 / (M_PI_F * t * t), FLT_MAX);
+    return pm_select((real)0.0f, d, nh > 0.0f);
 }
 
 /* Smith "s" term sqrt(alpha^2 + (1 - alpha^2) u_z^2) (VSGL_MATH.md §5.2). */
@@ -25,9 +25,9 @@ inline real ggx_specular(real3 n, real3 wi, real3 wo, real alpha, rmask separabl
     real3 h = r3_normalize_or(r3_add(wi, wo), n);
     real d = ggx_d(n, h, a2);
     real si = smith_s(a2, iz), so = smith_s(a2, oz);
-    real den = select(2.0f * (si * oz + so * iz), (iz + si) * (oz + so), separable);
-    real f = fmin(d / fmax(den, FLT_MIN), FLT_MAX);
-    return select((real)0.0f, f, iz > 0.0f && oz > 0.0f);
+    real den = pm_select(2.0f * (si * oz + so * iz), (iz + si) * (oz + so), separable);
+    real f = pm_min(d / pm_max(den, FLT_MIN), FLT_MAX);
+    return pm_select((real)0.0f, f, iz > 0.0f && oz > 0.0f);
 }
 
 /* Full receiver BRDF (RGB) for per-lane materials; zero below either horizon. Without glossy
@@ -38,7 +38,7 @@ inline real3 brdf_eval(real_material m, real3 n, real3 wi, real3 wo) {
 #else
     real fs = 0.0f;
 #endif
-    real up = select((real)0.0f, (real)1.0f, r3_dot(n, wi) > 0.0f && r3_dot(n, wo) > 0.0f);
+    real up = pm_select((real)0.0f, (real)1.0f, r3_dot(n, wi) > 0.0f && r3_dot(n, wo) > 0.0f);
     return r3((m.kd.x * M_1_PI_F + m.ks.x * fs) * up, (m.kd.y * M_1_PI_F + m.ks.y * fs) * up,
               (m.kd.z * M_1_PI_F + m.ks.z * fs) * up);
 }

@@ -22,17 +22,17 @@ inline void specular_lobe(float3 n, float3 wi, float alpha, float3 *axis, float 
     float a2 = alpha * alpha;
     float wz = dot(n, wi);
     float3 wxy = wi - wz * n;
-    float xy2 = fmax(dot(wxy, wxy), 0.0f);
+    float xy2 = pm_max(dot(wxy, wxy), 0.0f);
     float t = sqrt(a2 * xy2 + wz * wz);
     /* t + wz cancels for wz < 0: use alpha^2 |w_xy|^2 / (t - wz) there (§7 #12) */
-    float tz = wz >= 0.0f ? t + wz : a2 * xy2 / fmax(t - wz, FLT_MIN);
+    float tz = wz >= 0.0f ? t + wz : a2 * xy2 / pm_max(t - wz, FLT_MIN);
     float3 m = a2 * wxy + tz * n;
     float ml = length(m);
     m = ml > FLT_MIN ? m / ml : n;
     float wm = dot(wi, m);
     *axis = 2.0f * wm * m - wi;
-    float lh = fmin(2.0f / a2 - 2.0f, SG_LAMBDA_MAX);
-    *lam = fmin(lh * dot(m, n) / fmax(4.0f * fabs(wm), FLT_MIN), SG_LAMBDA_MAX);
+    float lh = pm_min(2.0f / a2 - 2.0f, SG_LAMBDA_MAX);
+    *lam = pm_min(lh * dot(m, n) / pm_max(4.0f * fabs(wm), FLT_MIN), SG_LAMBDA_MAX);
 }
 
 __kernel void rsm_moments(int texels_per_face, int face_stride, __global const float4 *vpl,
@@ -41,7 +41,7 @@ __kernel void rsm_moments(int texels_per_face, int face_stride, __global const f
     int src = f * texels_per_face + t;
     __global const float4 *v = vpl + VPL_STRIDE * src;
     float3 y = v[0].xyz - origins[f].xyz, n = v[1].xyz, wl = v[2].xyz;
-    float area = v[0].w, alpha = fmax(v[1].w, ALPHA_MIN);
+    float area = v[0].w, alpha = pm_max(v[1].w, ALPHA_MIN);
     float3 pd = v[3].xyz, ps = v[4].xyz;
     float wd = pd.x + pd.y + pd.z, ws = ps.x + ps.y + ps.z;
     float q = dot(y, y) + area * (1.0f / 6.0f);

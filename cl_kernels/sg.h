@@ -7,7 +7,9 @@
 #include "ggx.h"
 
 /* Cap on every sharpness: products lam1*lam2 and squared lengths stay below ~2^82 and their
-   inverses squared above FLT_MIN (VSGL_MATH.md §1.9). Also caps lam_p = d^2/sigma^2 at shading. */
+   inverses squared above FLT_MIN (VSGL_MATH.md §1.9). sg_product (hence sg_incoming's lobe) and
+   the Iwasaki approximation clamp their sharpnesses to it; every single-lobe function is written
+   so that any lam up to FLT_MAX is exact without a clamp. */
 #define SG_LAMBDA_MAX 2199023255552.0f                /* 2^41 */
 #define SG_INV_LAMBDA_MAX 4.547473508864641e-13f      /* 2^-41 */
 /* Above this sharpness the Banerjee cubic's root is 1 to float32 precision (§1.7, §1.9). */
@@ -25,17 +27,21 @@
 
 /* E(x) = (e^x - 1)/x with E(0) = 1, via expm1: full precision as x -> 0 (§1.2). */
 inline real sg_expm1_over_x(real x) {
-    return select(expm1(x) / x, (real)1.0f, x == 0.0f);
+    return pm_select(pm_expm1(x) / x, (real)1.0f, x == 0.0f);
 }
 
-/* Integral of G over the sphere: 4 pi E(-2 lam) (§1.2). */
-inline real sg_integral(real lam) { return 4.0f * M_PI_F * sg_expm1_over_x(-2.0f * lam); }
+/* Integral of G over the sphere: 4 pi E(-2 lam) = 2 pi (1 - e^{-2 lam}) / lam (§1.2), the second
+   form so that -2 lam cannot overflow (lam up to FLT_MAX). */
+inline real sg_integral(real lam) {
+    /* the quotient first: 2 pi (1 - e^{-2 lam}) would round in the subnormal grid for tiny lam */
+    return pm_select(2.0f * M_PI_F * (-pm_expm1(-2.0f * lam) / lam), (real)(4.0f * M_PI_F), lam == 0.0f);
+}
 
 /* G(w; xi, lam) by the chord length, exp(-lam |w - xi|^2 / 2): keeps relative accuracy near the
    peak when lam is huge (§1.1, §7 #4). */
 inline real sg_eval(real3 w, real3 xi, real lam) {
     real3 d = r3_sub(w, xi);
-    return exp(-0.5f * lam * r3_dot(d, d));
+    return pm_exp(-0.5f * lam * r3_dot(d, d));
 }
 
 /* Product G1 G2 = exp(log_a) G(axis, lam) (§1.4) with the conjugate log-amplitude
@@ -43,12 +49,14 @@ inline real sg_eval(real3 w, real3 xi, real lam) {
    Where u = lam1 xi1 + lam2 xi2 vanishes the axis is `fallback` (lam = 0 makes it irrelevant). */
 inline void sg_product(real3 xi1, real lam1, real3 xi2, real lam2, real3 fallback,
                        real3 *axis, real *lam, real *log_a) {
+    lam1 = pm_min(lam1, SG_LAMBDA_MAX);
+    lam2 = pm_min(lam2, SG_LAMBDA_MAX);
     real3 u = r3_add(r3_mul(xi1, lam1), r3_mul(xi2, lam2));
     real lm = sqrt(r3_dot(u, u));
     real3 d = r3_sub(xi1, xi2);
     *axis = r3_normalize_or(u, fallback);
-    *lam = lm;   /* <= lam1 + lam2: no cap needed, the inputs are capped (§1.9) */
-    *log_a = -lam1 * lam2 * r3_dot(d, d) / fmax(lm + lam1 + lam2, FLT_MIN);
+    *lam = lm;   /* <= lam1 + lam2 <= 2^42 */
+    *log_a = -lam1 * lam2 * r3_dot(d, d) / pm_max(lm + lam1 + lam2, FLT_MIN);
 }
 
 /* Integral of G1 G2 over the sphere, exactly: exp(log_a) * 4 pi E(-2 lam_m) (§1.5), both factors
@@ -57,36 +65,40 @@ inline real sg_product_integral(real3 xi1, real lam1, real3 xi2, real lam2) {
     real3 axis;
     real lam, log_a;
     sg_product(xi1, lam1, xi2, lam2, xi1, &axis, &lam, &log_a);
-    return exp(log_a) * sg_integral(lam);
+    return pm_exp(log_a) * sg_integral(lam);
 }
 
 /* Iwasaki et al. 2012 approximation for sharp lobes (§1.5):
    2 pi G(xi1; xi2, lam1 lam2 / (lam1 + lam2)) / (lam1 + lam2), capped at 4 pi, the largest
    value the true integral takes (G1 G2 <= 1), so wide lobes (lam -> 0) stay finite. */
 inline real sg_product_integral_approx(real3 xi1, real lam1, real3 xi2, real lam2) {
-    real s = fmax(lam1 + lam2, FLT_MIN);
-    return fmin(2.0f * M_PI_F * sg_eval(xi1, xi2, lam1 * lam2 / s) / s, 4.0f * M_PI_F);
+    lam1 = pm_min(lam1, SG_LAMBDA_MAX);
+    lam2 = pm_min(lam2, SG_LAMBDA_MAX);
+    real s = pm_max(lam1 + lam2, FLT_MIN);
+    return pm_min(2.0f * M_PI_F * sg_eval(xi1, xi2, lam1 * lam2 / s) / s, 4.0f * M_PI_F);
 }
 
 /* Interpolation factor s(z, lam) of the hemispherical integral (Tokuyoshi 2022; §1.6). */
 inline real sg_hemi_factor(real z, real lam) {
     const float A = 0.6517328826907056f, B = 1.3418280033141288f, C = 7.2216687798956709f;
-    real tau = lam * sqrt((0.5f * lam + A) / ((lam + B) * lam + C));
-    real s = clamp(0.5f + 0.5f * erf(tau * z) / fmax(erf(tau), FLT_MIN), 0.0f, 1.0f);
-    return select(s, 0.5f * (1.0f + z), tau < SG_TINY_T);
+    /* lam sqrt((lam/2 + A) / ((lam + B) lam + C)) with lam taken into the root: nothing
+       overflows up to FLT_MAX, and lam = 0 gives sqrt(0) sqrt(A / inf) = 0 */
+    real tau = sqrt(lam) * sqrt((0.5f * lam + A) / ((lam + B) + C / lam));
+    real s = pm_clamp(0.5f + 0.5f * pm_erf(tau * z) / pm_max(pm_erf(tau), FLT_MIN), 0.0f, 1.0f);
+    return pm_select(s, 0.5f * (1.0f + z), tau < SG_TINY_T);
 }
 
 /* Integral of G over the hemisphere around n, z = n.xi (§1.6):
    2 pi [e^-lam + (1 - e^-lam) s] E(-lam). */
 inline real sg_hemisphere_integral(real z, real lam) {
-    real e = exp(-lam);
-    return 2.0f * M_PI_F * (e - expm1(-lam) * sg_hemi_factor(z, lam)) * sg_expm1_over_x(-lam);
+    real e = pm_exp(-lam);
+    return 2.0f * M_PI_F * (e - pm_expm1(-lam) * sg_hemi_factor(z, lam)) * sg_expm1_over_x(-lam);
 }
 
 /* Fraction of a vMF lobe above the horizon (Tokuyoshi et al. 2024, §1.6). */
 inline real vmf_hemisphere_fraction(real z, real lam) {
-    real e = exp(-lam);
-    return (e - expm1(-lam) * sg_hemi_factor(z, lam)) / (1.0f + e);
+    real e = pm_exp(-lam);
+    return (e - pm_expm1(-lam) * sg_hemi_factor(z, lam)) / (1.0f + e);
 }
 
 /* U(lam) = (1/2pi) int G cos over the hemisphere with the axis at the pole (§5.3c). */
@@ -94,17 +106,17 @@ inline real sg_cosine_upper(real lam) {
     real l = lam;
     real taylor = 0.5f + l * (-1.0f / 6.0f + l * (1.0f / 24.0f + l * (-1.0f / 120.0f + l * (1.0f / 720.0f
                   + l * (-1.0f / 5040.0f + l * (1.0f / 40320.0f + l * (-1.0f / 362880.0f)))))));
-    real exact = (1.0f - sg_expm1_over_x(-lam)) / fmax(lam, FLT_MIN);
-    return select(exact, taylor, lam <= SG_TAYLOR_SWITCH);
+    real exact = (1.0f - sg_expm1_over_x(-lam)) / pm_max(lam, FLT_MIN);
+    return pm_select(exact, taylor, lam <= SG_TAYLOR_SWITCH);
 }
 
 /* L(lam): the same with the axis at the antipode (§5.3c). */
 inline real sg_cosine_lower(real lam) {
-    real l = lam, e = exp(-lam);
+    real l = lam, e = pm_exp(-lam);
     real taylor = e * (0.5f + l * (-1.0f / 3.0f + l * (1.0f / 8.0f + l * (-1.0f / 30.0f + l * (1.0f / 144.0f
                   + l * (-1.0f / 840.0f + l * (1.0f / 5760.0f + l * (-1.0f / 45360.0f + l * (1.0f / 403200.0f)))))))));
-    real exact = e * (sg_expm1_over_x(-lam) - e) / fmax(lam, FLT_MIN);
-    return select(exact, taylor, lam <= SG_TAYLOR_SWITCH);
+    real exact = e * (sg_expm1_over_x(-lam) - e) / pm_max(lam, FLT_MIN);
+    return pm_select(exact, taylor, lam <= SG_TAYLOR_SWITCH);
 }
 
 /* Psi(z, lam) = (1/pi) int G(w; xi, lam) max(n.w, 0) dw with z = n.xi, the accurate form of
@@ -112,78 +124,85 @@ inline real sg_cosine_lower(real lam) {
 inline real sg_clamped_cosine_accurate(real z, real lam) {
     const float A = 2.7360831611272558f, B = 17.021297781741875f, C = 4.0100826728510421f,
                 D = 15.219156263147211f, E = 76.087896272360737f;
-    z = clamp(z, -1.0f, 1.0f);
-    real t = lam * sqrt(0.5f * ((lam + A) * lam + B) / (((lam + C) * lam + D) * lam + E));
+    z = pm_clamp(z, -1.0f, 1.0f);
+    /* lam sqrt(((lam + A) lam + B) / 2 / (((lam + C) lam + D) lam + E)) divided through by lam^2,
+       so nothing overflows up to FLT_MAX (the cubic did above ~7e12). Below lam = 1e-18, where
+       E/lam^2 would overflow, t < 1e-4 and the t -> 0 branch is taken whatever l is. */
+    real l = pm_max(lam, 1e-18f);
+    real t = sqrt(l) * sqrt(0.5f * ((l + A) + B / l) / ((l + C) + (D + E / l) / l));
     real tz2 = t * t * z * z;
-    real f = 0.5f * (z * erfc(-t * z) + erfc(t))
-             - exp(-tz2) * expm1(t * t * (z * z - 1.0f)) / (2.0f * sqrt(M_PI_F) * fmax(t, FLT_MIN));
-    f = select(clamp(f, 0.0f, 1.0f), 0.5f * (1.0f + z), t < SG_TINY_T);
+    real f = 0.5f * (z * pm_erfc(-t * z) + pm_erfc(t))
+             - pm_exp(-tz2) * pm_expm1(t * t * (z * z - 1.0f)) / (2.0f * sqrt(M_PI_F) * pm_max(t, FLT_MIN));
+    f = pm_select(pm_clamp(f, 0.0f, 1.0f), 0.5f * (1.0f + z), t < SG_TINY_T);
     real lo = sg_cosine_lower(lam), up = sg_cosine_upper(lam);
     return 2.0f * (lo + (up - lo) * f);
 }
 
 /* Cheap Psi: max(cos, 0) ~ G(w; n, 2) and the Iwasaki product-integral approximation (§5.3a):
-   2 G(xi; n, 2 lam/(2 + lam)) / (2 + lam). Leaks below the horizon. */
+   2 G(xi; n, 2 lam/(2 + lam)) / (2 + lam). Leaks below the horizon. The product sharpness is
+   written 2 / (1 + 2/lam) so that no lam up to FLT_MAX overflows it (lam = 0: 2/inf = 0). */
 inline real sg_clamped_cosine_cheap(real z, real lam) {
-    real l2 = 2.0f * lam / (2.0f + lam);
-    return 2.0f * exp(l2 * (clamp(z, -1.0f, 1.0f) - 1.0f)) / (2.0f + lam);
+    real l2 = 2.0f / (1.0f + 2.0f / lam);
+    return 2.0f * pm_exp(l2 * (pm_clamp(z, -1.0f, 1.0f) - 1.0f)) / (2.0f + lam);
 }
 
 /* Banerjee et al. 2005: lam ~ r (3 - r^2) / (1 - r^2) from a mean-vector length r (§1.7).
    r is clamped to [0, 1] (rounding can exceed 1), 1 - r^2 is (1 - r)(1 + r), lam <= 2^41. */
 inline real vmf_axis_length_to_sharpness(real r) {
-    r = clamp(r, 0.0f, 1.0f);
-    real lam = r * (3.0f - r * r) / fmax((1.0f - r) * (1.0f + r), FLT_MIN);
-    return fmin(lam, SG_LAMBDA_MAX);
+    r = pm_clamp(r, 0.0f, 1.0f);
+    real lam = r * (3.0f - r * r) / pm_max((1.0f - r) * (1.0f + r), FLT_MIN);
+    return pm_min(lam, SG_LAMBDA_MAX);
 }
 
 /* The exact inverse of Banerjee's estimator: the root in [0, 1] of x^3 - lam x^2 - 3x + lam = 0
-   (§1.7). For lam <= SG_BANERJEE_SPLIT the trigonometric form of Peters 2016, polished by one
-   Newton step; above it r = sqrt(1 + a^2) d + a cancels (a = lam/3 >> 1), so the root is found
-   as r = 1 - e instead, by Newton on h(e) = lam e (2 - e) - (2 - 3e^2 + e^3) from e = 1/lam - 1/(2 lam^2),
-   which keeps 1 - r (hence lam on the way back) at full precision. 1 above 2^25. */
+   (§1.7), without trigonometry. For lam <= SG_BANERJEE_SPLIT: Newton from the rational guess
+   lam (lam + 1) / (lam^2 + 2 lam + 3) (relative error < 8.1e-2, exact slopes at 0 and infinity;
+   three quadratic steps: 8e-2 -> 5e-5 -> 1e-10 -> rounding). Above it the root is found as
+   r = 1 - e, by Newton on h(e) = lam e (2 - e) - (2 - 3e^2 + e^3) from e = 1/lam - 1/(2 lam^2),
+   which keeps 1 - r (hence lam on the way back) at full precision where r -> 1. 1 above 2^25. */
 #define SG_BANERJEE_SPLIT 8.0f
 inline real vmf_sharpness_to_axis_length(real lam) {
-    real a = lam * (1.0f / 3.0f);
-    real b = a * a * a;
-    real c = sqrt(1.0f + 3.0f * a * a * (1.0f + a * a));
-    real theta = atan2(c, b) * (1.0f / 3.0f);
-    real d = -2.0f * sin(M_PI_F / 6.0f - theta);
-    real r = clamp(sqrt(1.0f + a * a) * d + a, 0.0f, 1.0f);
-    real g = r * (r * r - 3.0f) + lam * ((1.0f - r) * (1.0f + r));
-    real dg = 3.0f * r * r - 2.0f * lam * r - 3.0f;
-    r = clamp(r - g / select(dg, (real)-1.0f, dg == 0.0f), 0.0f, 1.0f);
-    real il = 1.0f / fmax(lam, 1.0f);
+    real r = lam * (lam + 1.0f) / ((lam + 2.0f) * lam + 3.0f);
+    for (int k = 0; k < 3; ++k) {
+        real g = r * (r * r - 3.0f) + lam * ((1.0f - r) * (1.0f + r));
+        real dg = 3.0f * r * r - 2.0f * lam * r - 3.0f;   /* < 0 on [0, 1) and at r = 1 for lam > 0 */
+        r = pm_clamp(r - g / dg, 0.0f, 1.0f);
+    }
+    real il = 1.0f / pm_max(lam, 1.0f);
     real e = il - 0.5f * il * il;
     for (int k = 0; k < 2; ++k) {
         real h = lam * e * (2.0f - e) - (2.0f + e * e * (e - 3.0f));
         real dh = lam * (2.0f - 2.0f * e) + e * (6.0f - 3.0f * e);
         e -= h / dh;
     }
-    r = select(r, clamp(1.0f - e, 0.0f, 1.0f), lam > SG_BANERJEE_SPLIT);
-    return select(r, (real)1.0f, lam > SG_BANERJEE_CUTOFF);
+    r = pm_select(r, pm_clamp(1.0f - e, 0.0f, 1.0f), lam > SG_BANERJEE_SPLIT);
+    return pm_select(r, (real)1.0f, lam > SG_BANERJEE_CUTOFF);
 }
 
 /* ---------------------------------------------------------------------------------------- */
 /* Incoming radiance of one VSGL lobe at x (§5.1): L_in(w) ~ c * amp * G(w; xi_in, lam_in), where
    the lobe radiates c G(w; xi_v, lam_v) from a position Gaussian (mu, var).
    Division-free lam_p xi_p = d (mu - x) / var; var >= max(d^2 / 2^41, SG_VARIANCE_MIN);
-   amp = exp(log_a) / (2 pi var). */
+   amp = exp(log_a) / (2 pi var), exponentiated once with the log of 1/(2 pi var) where e^log_a
+   alone would underflow (§7 #18). lam_v is clamped to 2^41 (in sg_product). */
 typedef struct { real3 axis; real lam; real amp; } sg_light;
 
 inline sg_light sg_incoming(float3 mu, float var, float3 xi_v, float lam_v, real3 x, real3 fallback) {
     real3 dv = r3_sub(r3s(mu), x);
     real d2 = r3_dot(dv, dv);
     real dist = sqrt(d2);
-    real v = fmax(fmax((real)var, d2 * SG_INV_LAMBDA_MAX), SG_VARIANCE_MIN);
+    real v = pm_max(pm_max((real)var, d2 * SG_INV_LAMBDA_MAX), SG_VARIANCE_MIN);
     real inv_v = 1.0f / v;
-    real lam_p = fmin(d2 * inv_v, SG_LAMBDA_MAX);
-    real3 xi_p = r3_mul(dv, 1.0f / fmax(dist, FLT_MIN));
+    real lam_p = pm_min(d2 * inv_v, SG_LAMBDA_MAX);
+    real3 xi_p = r3_mul(dv, 1.0f / pm_max(dist, FLT_MIN));
     sg_light s;
     real log_a;
     /* product of G(w; -xi_v, lam_v) (the lobe seen from x) and G(w; xi_p, lam_p) */
     sg_product(r3s(-xi_v), (real)lam_v, xi_p, lam_p, fallback, &s.axis, &s.lam, &log_a);
-    s.amp = exp(log_a) * inv_v * (0.5f * M_1_PI_F);
+    real scale = inv_v * (0.5f * M_1_PI_F);   /* <= 1e30 / (2 pi) */
+    s.amp = pm_exp(log_a) * scale;
+    rmask tiny = log_a < -80.0f;
+    if (RANY(tiny)) s.amp = pm_select(s.amp, pm_exp(log_a + log(scale)), tiny);
     return s;
 }
 
@@ -205,7 +224,7 @@ inline real3 sg_tangent(real3 n) {
 inline sg_frame sg_make_frame(real3 n, real3 v) {
     sg_frame f;
     f.n = n;
-    f.wz = fmax(r3_dot(n, v), SG_WZ_MIN);
+    f.wz = pm_max(r3_dot(n, v), SG_WZ_MIN);
     /* |n x v| = sin(theta) keeps full precision near normal incidence, where sqrt(1 - wz^2)
        turns the rounding of n.v (1 - 6e-8) into a tilt of 3.5e-4. */
     real3 c = r3_cross(n, v);
@@ -225,23 +244,25 @@ inline sg_frame sg_make_frame(real3 n, real3 v) {
    A_j = s_j/(1 + s_j), computed as 1/(1 + 1/s_j) so lam = 0 (s = inf) gives 1 (§5.4c steps 1-5). */
 inline real sg_glossy_ndf(sg_frame f, real alpha, real3 xi, real lam) {
     real a2 = alpha * alpha;
-    real at2 = a2 / fmax(1.0f - a2, FLT_MIN);
+    real at2 = a2 / pm_max(1.0f - a2, FLT_MIN);
     real inv_s1 = 2.0f * lam / (2.0f * at2 * lam + 1.0f);
     real l2 = lam * f.wz * f.wz;
     real inv_s2 = 2.0f * l2 / (2.0f * at2 * l2 + 1.0f);
     real A1 = 1.0f / (1.0f + inv_s1), A2 = 1.0f / (1.0f + inv_s2);
     /* light axis and half vector in the frame (symmetric GGX: no h_z > 0 test, step 6) */
     real L1 = r3_dot(xi, f.e1), L2 = r3_dot(xi, f.e2), L3 = r3_dot(xi, f.n);
-    real3 h = r3_normalize_or(r3(f.wxy + L1, L2, f.wz + L3), r3(0.0f, 0.0f, 1.0f));
+    /* h is undefined where xi = -v; the limit of every nearby view is a tangent h (x24 between
+       the two at roughness 0.09, w_z = 1), so e1 is the fallback, not the NDF's peak +z */
+    real3 h = r3_normalize_or(r3(f.wxy + L1, L2, f.wz + L3), r3(1.0f, 0.0f, 0.0f));
     real q = h.x * h.x / A1 + h.y * h.y / A2 + h.z * h.z;
     real D = 1.0f / (M_PI_F * sqrt(A1 * A2) * q * q);
     real p = D / (4.0f * sqrt(A1 * f.wxy * f.wxy + f.wz * f.wz));
     /* horizon visibility of the reflected lobe (step 7; paper-2024 axis reflect(-v, n)) */
-    real lam_r = fmin((1.0f - a2) / (2.0f * a2), SG_LAMBDA_MAX);
+    real lam_r = pm_min((1.0f - a2) / (2.0f * a2), SG_LAMBDA_MAX);
     real3 qv = r3_add(r3_mul(f.r, lam_r), r3_mul(xi, lam));
     real ql = sqrt(r3_dot(qv, qv));
-    real vis = vmf_hemisphere_fraction(r3_dot(f.n, qv) / fmax(ql, FLT_MIN), ql);
-    return fmin(sg_integral(lam) * p * vis, FLT_MAX);   /* step 8, without k_s C_in */
+    real vis = vmf_hemisphere_fraction(r3_dot(f.n, qv) / pm_max(ql, FLT_MIN), ql);
+    return pm_min(sg_integral(lam) * p * vis, FLT_MAX);   /* step 8, without k_s C_in */
 }
 
 /* The same by the anisotropic SG of Xu et al. 2013 (§5.4b, the 2015 paper's choice): the NDF
@@ -249,26 +270,26 @@ inline real sg_glossy_ndf(sg_frame f, real alpha, real3 xi, real lam) {
    §1.8 and k(w*) for the Smith form of the receiver. alpha^2 >= 2^-41 keeps 1/alpha^2 within
    SG_LAMBDA_MAX, so k and the lobe use the same alpha. */
 inline real sg_glossy_asg(sg_frame f, real alpha, rmask separable, real3 xi, real lam) {
-    real a2 = fmax(alpha * alpha, SG_INV_LAMBDA_MAX);
+    real a2 = pm_max(alpha * alpha, SG_INV_LAMBDA_MAX);
     real lh = 1.0f / a2 - 1.0f;
-    real lx = fmin(lh / (4.0f * f.wz * f.wz), SG_LAMBDA_MAX);   /* x = e2, across the incidence plane */
+    real lx = pm_min(lh / (4.0f * f.wz * f.wz), SG_LAMBDA_MAX);   /* x = e2, across the incidence plane */
     real ly = 0.25f * lh;                                        /* y = z x e2, in the plane */
     real3 zz = f.r, xx = f.e2, yy = r3_cross(zz, xx);
     real nu = 0.5f * lam;
-    real lx2 = lx * nu / fmax(lx + nu, FLT_MIN), ly2 = ly * nu / fmax(ly + nu, FLT_MIN);
+    real lx2 = lx * nu / pm_max(lx + nu, FLT_MIN), ly2 = ly * nu / pm_max(ly + nu, FLT_MIN);
     real xz = r3_dot(xi, zz), xx_ = r3_dot(xi, xx), xy = r3_dot(xi, yy);
-    real asg = fmax(xz, 0.0f) * exp(-lx2 * xx_ * xx_ - ly2 * xy * xy);
+    real asg = pm_max(xz, 0.0f) * pm_exp(-lx2 * xx_ * xx_ - ly2 * xy * xy);
     /* pi / sqrt(...) is the sharp-lobe integral; it is capped at pi, the integral of the smoothing
        term alone, which bounds the product for wide lobes (alpha -> 1, lam -> 0). */
-    real integral = M_PI_F / fmax(sqrt((lx + nu) * (ly + nu)), 1.0f) * asg;
+    real integral = M_PI_F / pm_max(sqrt((lx + nu) * (ly + nu)), 1.0f) * asg;
     /* k(w*) = f_s cos / (pi alpha^2 D) at w* = normalize(2 sqrt(lx ly) z + lam xi) (§5.4a/b):
        correlated oz / (2 pi a2 (s_v oz + s_w wz)), separable oz / (pi a2 (wz + s_v)(oz + s_w)) */
     real3 ws = r3_normalize_or(r3_add(r3_mul(zz, 2.0f * sqrt(lx * ly)), r3_mul(xi, lam)), zz);
-    real oz = fmax(r3_dot(f.n, ws), 0.0f);
+    real oz = pm_max(r3_dot(f.n, ws), 0.0f);
     real sv = smith_s(a2, f.wz), sw = smith_s(a2, oz);
-    real den = select(2.0f * (sv * oz + sw * f.wz), (f.wz + sv) * (oz + sw), separable);
-    real k = oz / fmax(M_PI_F * a2 * den, FLT_MIN);
-    return fmin(k * integral, FLT_MAX);
+    real den = pm_select(2.0f * (sv * oz + sw * f.wz), (f.wz + sv) * (oz + sw), separable);
+    real k = oz / pm_max(M_PI_F * a2 * den, FLT_MIN);
+    return pm_min(k * integral, FLT_MAX);
 }
 
 #endif

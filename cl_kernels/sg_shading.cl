@@ -34,6 +34,7 @@ inline void shade_lobe(float3 mu, float var, float4 lobe, float3 c, real3 x, sg_
 #else
     real ts = L.amp * sg_glossy_asg(f, alpha, separable, L.axis, L.lam);
 #endif
+    ts = pm_min(ts, FLT_MAX);   /* finite, so ts * 0 (a colour channel) is 0, not NaN */
     *sum_s = r3_add(*sum_s, r3(ts * c.x, ts * c.y, ts * c.z));
 #endif
 }
@@ -60,9 +61,13 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
         if (cs.x + cs.y + cs.z > 0.0f) shade_lobe(g.xyz, g.w, v[3], cs, x, f, m.alpha, m.separable, &sum_d, &sum_s);
 #endif
     }
-    real ok = select((real)0.0f, (real)1.0f, m.valid);
-    r3_store(r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok), i, npix, out_diffuse);
+    /* Radiance beyond FLT_MAX saturates there (sums of non-negative terms reach +inf at worst,
+       never NaN; kd, ks <= 1 and ok keep the product finite). */
+    real ok = pm_select((real)0.0f, (real)1.0f, m.valid);
+    r3_store(r3(m.kd.x * pm_min(sum_d.x, FLT_MAX) * ok, m.kd.y * pm_min(sum_d.y, FLT_MAX) * ok,
+                m.kd.z * pm_min(sum_d.z, FLT_MAX) * ok), i, npix, out_diffuse);
 #if HAVE_GLOSSY_RECEIVERS   /* otherwise out_glossy is NULL: the AOV is not allocated */
-    r3_store(r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok), i, npix, out_glossy);
+    r3_store(r3(m.ks.x * pm_min(sum_s.x, FLT_MAX) * ok, m.ks.y * pm_min(sum_s.y, FLT_MAX) * ok,
+                m.ks.z * pm_min(sum_s.z, FLT_MAX) * ok), i, npix, out_glossy);
 #endif
 }

@@ -29,13 +29,13 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
         float4 y = v[0], np = v[1], wl = v[2];
         real3 dv = r3_sub(r3s(y.xyz), x);
         real d2 = r3_dot(dv, dv);
-        real3 w = r3_mul(dv, rsqrt(fmax(d2, FLT_MIN)));    /* from x toward the VPL */
-        real g = fmax(r3_dot(n, w), 0.0f) / (d2 + y.w * M_1_PI_F);
+        real3 w = r3_mul(dv, rsqrt(pm_max(d2, FLT_MIN)));    /* from x toward the VPL */
+        real g = pm_max(r3_dot(n, w), 0.0f) / (d2 + y.w * M_1_PI_F);
         if (visibility) g *= VLOAD_UCHAR(i, vis + (size_t)(p - p0) * npix);
         real3 wback = r3_neg(w);
-        real cos_p = fmax(r3_dot(r3s(np.xyz), wback), 0.0f);
+        real cos_p = pm_max(r3_dot(r3s(np.xyz), wback), 0.0f);
 #if HAVE_SPECULAR_LOBES
-        real fsp = ggx_specular(r3s(np.xyz), r3s(wl.xyz), wback, (real)fmax(np.w, ALPHA_MIN),
+        real fsp = ggx_specular(r3s(np.xyz), r3s(wl.xyz), wback, (real)pm_max(np.w, ALPHA_MIN),
                                 (rmask)(wl.w > 0.5f ? -1 : 0));
 #else
         real fsp = 0.0f;
@@ -48,7 +48,7 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
         sum_s = r3_add(sum_s, r3(e.x * fr, e.y * fr, e.z * fr));
 #endif
     }
-    real ok = select((real)0.0f, (real)1.0f, m.valid);
+    real ok = pm_select((real)0.0f, (real)1.0f, m.valid);
     real3 d = r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok);
     real3 s = r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok);
     if (accumulate) d = r3_add(d, r3_load(i, npix, out_diffuse));

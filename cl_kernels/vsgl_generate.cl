@@ -75,9 +75,9 @@ inline void write_vsgl(moments r, float3 origin, float scale, int parts, __globa
         q += lobe_slot(r, lobe, 0).w;
         y += lobe_slot(r, lobe, 2).xyz;
     }
-    float inv = 1.0f / fmax(w, FLT_MIN);
+    float inv = 1.0f / pm_max(w, FLT_MIN);
     float3 mu = y * inv;
-    float var = fmax(0.5f * (q * inv - dot(mu, mu)), 0.0f);
+    float var = pm_max(0.5f * (q * inv - dot(mu, mu)), 0.0f);
     out[0] = (float4)(origin + mu, w > 0.0f ? var : 0.0f);
     float3 zero = (float3)(0.0f);
     write_lobe(lobe_slot(r, LOBE_DIFFUSE, 1).xyz, (parts & PART_DIFFUSE) ? lobe_slot(r, LOBE_DIFFUSE, 0).xyz : zero,
@@ -126,8 +126,8 @@ inline int warp_choice(float a, float b, float *u) {
     float s = a + b;
     float x = *u * s;
     int pick_b = !(x < a) && b > 0.0f;
-    *u = pick_b ? (x - a) / b : x / fmax(a, FLT_MIN);
-    *u = clamp(*u, 0.0f, 0x1.fffffep-1f);
+    *u = pick_b ? (x - a) / b : x / pm_max(a, FLT_MIN);
+    *u = pm_clamp(*u, 0.0f, 0x1.fffffep-1f);
     return pick_b;
 }
 
@@ -155,7 +155,7 @@ __kernel void generate_fis(int count, int mode, int levels, int nfaces, int face
     float acc = 0.0f, x = ux * total;
     for (int f = 0; f < nfaces; ++f) {
         float wf = moment_weight(load_moments(pyr, f * face_stride + off_top), parts);
-        if (wf > 0.0f && (x < acc + wf || f == nfaces - 1)) { face = f; ux = clamp((x - acc) / wf, 0.0f, 0x1.fffffep-1f); break; }
+        if (wf > 0.0f && (x < acc + wf || f == nfaces - 1)) { face = f; ux = pm_clamp((x - acc) / wf, 0.0f, 0x1.fffffep-1f); break; }
         acc += wf;
     }
     int base = face * face_stride;
@@ -179,7 +179,7 @@ __kernel void generate_fis(int count, int mode, int levels, int nfaces, int face
     int n0 = 1 << top;
     float w0 = moment_weight(load_moments(pyr, base + py * n0 + px), parts);
     if (mode == 0) {
-        lev = 0.5f * log2(total * inv_n / fmax(w0, FLT_MIN)) + FIS_LEVEL_BIAS;
+        lev = 0.5f * log2(total * inv_n / pm_max(w0, FLT_MIN)) + FIS_LEVEL_BIAS;
     } else {
         /* F(l) = weight inside the level-l kernel / total; find F(l) <= 1/N < F(l+1) (§4.3) */
         float fl = w0 / total;
@@ -188,13 +188,13 @@ __kernel void generate_fis(int count, int mode, int levels, int nfaces, int face
             int nl = n0 >> (l + 1);
             float fn = moment_weight(load_moments(pyr, base + level_offsets[l + 1] + (py >> (l + 1)) * nl + (px >> (l + 1))), parts) / total;
             if (fn >= inv_n) {
-                lev = (float)l + log(inv_n / fl) / log(fn / fmax(fl, FLT_MIN));
+                lev = (float)l + log(inv_n / fl) / log(fn / pm_max(fl, FLT_MIN));
                 break;
             }
             fl = fn;
         }
     }
-    lev = clamp(lev, 0.0f, (float)top);
+    lev = pm_clamp(lev, 0.0f, (float)top);
     int l0 = (int)floor(lev);
     int l1 = min(l0 + 1, top);
     float t = lev - (float)l0;
@@ -204,5 +204,5 @@ __kernel void generate_fis(int count, int mode, int levels, int nfaces, int face
     /* per-texel averages (sum / 4^l) so the two levels lerp on one scale */
     moments m = mix_moments(a, b, (1.0f - t) / (float)(1 << (2 * l0)), t / (float)(1 << (2 * l1)));
     float wm = moment_weight(m, parts);
-    write_vsgl(m, origins[face].xyz, total * inv_n / fmax(wm, FLT_MIN), parts, o);
+    write_vsgl(m, origins[face].xyz, total * inv_n / pm_max(wm, FLT_MIN), parts, o);
 }

@@ -15,14 +15,16 @@ from vsgl_cl import VSGLSet, cli, kernel_bench as kb, sgmath
 #   r3_cross    3 x (a*b - a*b)                                    6 mul + 3 sub            = 9
 #   r3_normalize_or  dot 5, fmax, rsqrt, r3_mul 3, r3_select 3     (+ 1 compare)            = 13
 #   sg_expm1_over_x  select(expm1(x) / x, 1, x == 0)               expm1, /, select         = 3
-#   sg_integral 4*pi (folded) * E(-2*lam)                          1 mul + 1 mul + 3        = 5
-#   sg_product  u: 2 r3_mul + r3_add 9; sqrt(dot) 6; r3_sub 3; normalize 13;
-#               -l1 * l2 * dot / fmax(lm + l1 + l2, FLT_MIN): neg, 2 mul, dot 5, /, fmax, 2 add = 12
-#                                                                                           = 43
+#   sg_integral select(2*pi (folded) * (-expm1(-2*lam) / lam), 4*pi, lam == 0)
+#                                                   2 mul, neg, expm1, /, select (+ 1 compare) = 6
+#   sg_product  2 fmin (the 2^41 clamps); u: 2 r3_mul + r3_add 9; sqrt(dot) 6; r3_sub 3;
+#               normalize 13; -l1 * l2 * dot / fmax(lm + l1 + l2, FLT_MIN): neg, 2 mul, dot 5, /,
+#               fmax, 2 add = 12                                                            = 45
 #   sg_incoming r3_sub 3, dot 5, sqrt 1, 2 fmax + mul 3, 1/v 1, fmin(mul) 2,
-#               r3_mul(1/fmax) 5, -xi_v 1 + sg_product 43, exp * inv_v * const 3           = 67
-HAND = {"r3_dot": 5, "r3_cross": 9, "r3_normalize_or": 13, "sg_expm1_over_x": 3, "sg_integral": 5,
-        "sg_product": 43, "sg_incoming": 67}
+#               r3_mul(1/fmax) 5, -xi_v 1 + sg_product 45, scale = inv_v * const 1,
+#               exp * scale 2; the rare `if (RANY(tiny))` rescue (§7 #18) is not counted     = 69
+HAND = {"r3_dot": 5, "r3_cross": 9, "r3_normalize_or": 13, "sg_expm1_over_x": 3, "sg_integral": 6,
+        "sg_product": 45, "sg_incoming": 69}
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +42,9 @@ def test_op_count_per_pair_is_two_lobes_plus_lobe_tests(counts):
     assert kb.flops(counts["per_pair"]) == 2 * kb.flops(counts["per_lobe"]) + 4
     assert counts["per_pair"]["cmp"] == 2 * counts["per_lobe"]["cmp"] + 2
     # shade_lobe = sg_incoming + Psi(dot(n, axis) 5) + glossy term + 2 x (amp * 1 + (t * c) 3 + r3_add 3)
+    # + the fmin capping the glossy term at FLT_MAX
     f = {k: kb.flops(v) for k, v in counts["functions"].items()}
-    assert f["shade_lobe"] == f["sg_incoming"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"] + 2 * 7
+    assert f["shade_lobe"] == f["sg_incoming"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"] + 2 * 7 + 1
 
 
 def test_op_counter_folds_constants_and_skips_integer_arithmetic():
@@ -155,8 +158,6 @@ def test_quick_harness_structure(quick_run):
     for k, v in res["ratios"].items():
         assert math.isfinite(v) and v > 0, k
         assert res["targets_met"][k] == (v >= kb.TARGETS[k][1] if kb.TARGETS[k][0] == ">=" else v <= kb.TARGETS[k][1])
-    assert set(res["ratios_projected_with_candidates"]) <= set(res["ratios"])
-    assert all(math.isfinite(v) and v > 0 for v in res["ratios_projected_with_candidates"].values())
     for fit in res["scaling"]["pixels"], res["scaling"]["vsgls"]:
         assert 0.0 <= fit["r2"] <= 1.0 and len(fit["x"]) == len(fit["y"]) >= 3
     # the table goes to stdout, with the device, the PoCL and every ratio
@@ -188,13 +189,14 @@ def test_quick_harness_consistency(quick_run):
     assert all(v["ns_per_call_lane"] >= 0 for v in res["builtins"].values())
     # numpy computed the same shading as the device on the benchmark's own inputs
     assert res["numpy"]["max_rel_diff_diffuse"] <= TOLERANCE and res["numpy"]["max_rel_diff_glossy"] <= TOLERANCE
-    # the candidates are accurate, and the what-if builds shade the same image
+    # the plain forms are accurate, and every build shades the same image as all built-ins
     for name, acc in res["accuracy"].items():
-        assert acc["builtin"] < 1e-6 and acc["candidate"] < 1e-5, name
+        assert acc["builtin"] < 1e-6 and acc["plain"] < 1e-5, name
     for name, w in res["whatif"]["variants"].items():
         if name != "fast_math":   # relaxed math may differ (and on PoCL 3.0 gives NaNs): it is reported
             assert w["max_rel_diff"] < 1e-4 and w["nonfinite_pixels"] == 0 and w["speedup"] > 0, name
-    assert res["whatif"]["vpl_gather_minmax_select"]["max_rel_diff"] < 1e-4
+    assert res["whatif"]["vpl_gather"]["max_rel_diff"] < 1e-4
+    assert sum(v["pipeline"] for v in res["whatif"]["variants"].values()) == (res["whatif"]["pipeline_plain_math"] != 0)
     assert res["embree"]["rays"] > 0 and res["embree"]["bare_rays_per_s"] > 0
 
 
@@ -202,10 +204,3 @@ def test_bad_json_folder_fails_fast(tmp_path, capsys):
     assert cli.main(["bench", "kernels", "--quick", "--json", str(tmp_path / "no" / "x.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --json:")
-
-
-def test_trig_free_vmf_axis_length_candidate_agrees(quick_run):
-    _, res, _ = quick_run
-    vm = res["vmf_axis_length"]
-    assert vm["max_rel_diff"] < 1e-6   # both at float32 rounding of the same root (§1.7)
-    assert vm["sg_h_ns_vw1"] > 0 and vm["candidate_ns_vw1"] > 0

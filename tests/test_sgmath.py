@@ -169,7 +169,9 @@ def _angle(u, v):
 
 
 def _check_product_exact(a1, l1, a2, l2, what):
+    """sg_product against the float64 product of its inputs clamped to LAM_MAX (sg.h clamps them)."""
     ax, lam, la = sgmath.sg_product(a1, l1, a2, l2)
+    l1, l2 = np.minimum(l1, f32(LAM_MAX)), np.minimum(l2, f32(LAM_MAX))
     oax, olam, ola, onaive = O.sg_product(a1, l1.astype(np.float64), a2, l2.astype(np.float64))
     lam_tol, la_tol, ang_tol = _product_bounds(a1, l1, a2, l2, olam, ola)
     cols = dict(lam1=l1, lam2=l2, theta=_angle(a1, a2))

@@ -125,7 +125,8 @@ def describe(device) -> dict:
 class Runtime:
     """A context, a profiling queue and a cache of built programs for one device."""
 
-    def __init__(self, device=None, fast_math: bool = False, vector_width: int | None = None):
+    def __init__(self, device=None, fast_math: bool = False, vector_width: int | None = None,
+                 plain_math: int | None = None):
         if device is None or isinstance(device, str):
             device = choose_device(device)
         self.device = device
@@ -140,6 +141,17 @@ class Runtime:
         if vector_width not in (1, 2, 4, 8, 16):
             raise ValueError(f"vector_width: must be 1, 2, 4, 8 or 16, got {vector_width}")
         self.vw = vector_width
+        # Which built-ins the kernels replace by plain arithmetic (cl_kernels/pmath.h bit mask:
+        # 1 fmax/fmin/clamp/select, 2 exp, 4 expm1/erf/erfc). CPUs: all; the pip PoCL 3.0-rc2 runs
+        # these built-ins far below its FMA rate (measured by `vsgl-cl bench kernels`, "What-if").
+        # GPUs: none (their built-ins are hardware or near it, and more accurate).
+        if plain_math is None and os.environ.get("VSGL_PLAIN_MATH"):
+            plain_math = int(os.environ["VSGL_PLAIN_MATH"])
+        if plain_math is None:
+            plain_math = 7 if device.type & cl.device_type.CPU else 0
+        if plain_math not in range(8):
+            raise ValueError(f"plain_math: must be a bit mask 0..7 (cl_kernels/pmath.h), got {plain_math}")
+        self.plain_math = plain_math
         try:
             self.context = cl.Context([device])
             self.queue = cl.CommandQueue(self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
@@ -153,9 +165,14 @@ class Runtime:
         self.launches = []     # (stage, program, kernel name, defines) of every enqueue, for tests
         self.allocations = []  # bytes of every device buffer allocated, for tests
 
+    @property
+    def base_defines(self) -> dict:
+        """The defines every program is built with (common.h VW, pmath.h VSGL_PLAIN_MATH)."""
+        return {"VW": self.vw, "VSGL_PLAIN_MATH": self.plain_math}
+
     def program(self, name: str, defines: dict | None = None):
         """Build (once) cl_kernels/<name>.cl with -D defines and -I cl_kernels."""
-        defines = {"VW": self.vw, **(defines or {})}
+        defines = {**self.base_defines, **(defines or {})}
         key = (name, tuple(sorted(defines.items())))
         if key in self._programs:
             return self._programs[key]
@@ -178,7 +195,7 @@ class Runtime:
 
     def kernel(self, program: str, name: str, defines: dict | None = None):
         """A kernel object of a built program, retrieved once and reused."""
-        key = (program, name, tuple(sorted({"VW": self.vw, **(defines or {})}.items())))
+        key = (program, name, tuple(sorted({**self.base_defines, **(defines or {})}.items())))
         if key not in self._kernels:
             k = cl.Kernel(self.program(program, defines), name)
             self._kernels[key] = k

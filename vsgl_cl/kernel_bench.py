@@ -9,7 +9,9 @@ generation (VSGLs/s), VSGL shading and the VPL gather (pixel-light pairs/s), dir
   (cl_kernels/bench_probe.cl: vector widths 1-16, 8 or 16 chains, fma() and plain a*b + c).
   Shading flops are counted from the kernel source (`OpCounter`, `shading_op_counts`): one per arithmetic
   operator (+ - * /, unary minus, compound assignment, ?:) or built-in call, after
-  constant folding, every branchless path counted; comparisons and logic are listed apart and
+  constant folding, every branchless path counted (but not the rare-case bodies of
+  `if (RANY(mask))`, common.h); pmath.h's pm_* names count as the one built-in each stands for;
+  comparisons and logic are listed apart and
   not counted. The theoretical peak (cores x clock x lanes x 2 x FMA ports) is reported beside it.
 - ``vsgl_vs_vpl_cost``: VSGL shading time / VPL gather time at equal light count.
 - ``opencl_vs_numpy``: `numpy_shade` (vectorised numpy float32, the same math) time / OpenCL
@@ -20,10 +22,10 @@ generation (VSGLs/s), VSGL shading and the VPL gather (pixel-light pairs/s), dir
   rays/s on the same rays and the same number of threads.
 
 Also: linear fits of shading time against pixels and against VSGL count (R^2), the cost of
-every built-in the hot loops call (ns per call and lane, and in FMA-equivalents), plain
-arithmetic candidates for the slow ones (cost, accuracy, and sg_shading.cl / vpl_gather.cl rebuilt
-with them, the pipeline's sources unchanged), and a cost model of the shading loop (op counts x
-measured op costs).
+every built-in the hot loops call (ns per call and lane, and in FMA-equivalents), beside the
+plain-arithmetic forms of cl_kernels/pmath.h (cost, accuracy, and sg_shading.cl / vpl_gather.cl
+built with each VSGL_PLAIN_MATH mask against all built-ins), and a cost model of the shading loop
+(op counts x measured op costs).
 
 Everything is measured with warm-up, >= 5 timed runs (3 for the numpy and what-if comparisons)
 and medians; quantities that form a ratio are measured interleaved, run
@@ -281,9 +283,14 @@ class _Body:
         if tok == "if":   # branchless assumption: the condition and every branch are counted
             self.take()
             self.take("(")
+            rare = self.peek() == "RANY"   # if (RANY(mask)): a rare-case path (common.h), not counted
             n = self.expr()[0]
+            if rare:
+                n["logic"] += n.pop("RANY")
             self.take(")")
-            n += self.statement()
+            body = self.statement()
+            if not rare:
+                n += body
             if self.peek() == "else":
                 self.take()
                 n += self.statement()
@@ -474,6 +481,10 @@ def shading_op_counts(defines: dict | None = None) -> dict:
     d = {"VW": 16, "DIFFUSE_METHOD": 0, "GLOSSY_METHOD": 0, "HAVE_GLOSSY_RECEIVERS": 1,
          "HAVE_DIFFUSE_LOBES": 1, "HAVE_SPECULAR_LOBES": 1, **(defines or {})}
     text, macros = preprocess(kernel_sources(), d)
+    # pmath.h's pm_* names count as the one built-in call each stands for, whichever form
+    # (built-in or plain arithmetic) the build maps it to: the count is the source's, not the
+    # implementation's, so both builds of the same source do the same number of flops.
+    text = re.sub(r"\bpm_(\w+)\s*\(", lambda m: PM_BUILTIN[m.group(1)] + "(", text)
     oc = OpCounter(text, macros)
     fns = ["r3_dot", "r3_cross", "r3_normalize_or", "sg_expm1_over_x", "sg_integral", "sg_product", "sg_incoming",
            "sg_hemi_factor", "vmf_hemisphere_fraction", "sg_cosine_upper", "sg_cosine_lower",
@@ -512,19 +523,21 @@ BUILTINS = {
     "fabs": (-1.0, 0.5, 0.0), "native_exp": (-1.0, 0.0, 0.0), "native_log": (1.0, 2.0, 0.0),
     "native_sqrt": (1.0, 1.0, 0.0), "native_rsqrt": (1.0, 1.0, 0.0), "native_recip": (1.0, 1.0, 0.0),
     "native_divide": (1.0, 1.0, 1.0), "native_sin": (1.0, 0.0, 0.0),
-    "cand_max": (0.5, 0.1, 0.3), "cand_min": (0.5, 0.1, 0.3), "cand_clamp": (0.5, 0.1, 0.3),
-    "cand_select": (0.5, 0.1, 0.3), "cand_exp": (-1.0, 0.0, 0.0), "cand_expm1": (-1.0, 0.0, 0.0),
-    "cand_erf": (1.0, 0.5, 0.0), "cand_erfc": (1.0, 0.5, 0.0),
+    "plain_max": (0.5, 0.1, 0.3), "plain_min": (0.5, 0.1, 0.3), "plain_clamp": (0.5, 0.1, 0.3),
+    "plain_select": (0.5, 0.1, 0.3), "plain_exp": (-1.0, 0.0, 0.0), "plain_expm1": (-1.0, 0.0, 0.0),
+    "plain_erf": (1.0, 0.5, 0.0), "plain_erfc": (1.0, 0.5, 0.0),
 }
-# The candidate that would replace each slow built-in (bench_probe.cl, "CANDIDATES").
-CANDIDATE_FOR = {"exp": "cand_exp", "expm1": "cand_expm1", "erf": "cand_erf", "erfc": "cand_erfc",
-                 "fmax": "cand_max", "fmin": "cand_min", "clamp": "cand_clamp", "select": "cand_select"}
+# pmath.h: the built-in each pm_* name stands for, its plain form, and the VSGL_PLAIN_MATH bit
+# that picks the plain form.
+PM_BUILTIN = {"max": "fmax", "min": "fmin", "clamp": "clamp", "select": "select", "exp": "exp", "expm1": "expm1",
+              "erf": "erf", "erfc": "erfc"}
+PLAIN_FOR = {"exp": "plain_exp", "expm1": "plain_expm1", "erf": "plain_erf", "erfc": "plain_erfc",
+             "fmax": "plain_max", "fmin": "plain_min", "clamp": "plain_clamp", "select": "plain_select"}
+PLAIN_BIT = {"fmax": 1, "fmin": 1, "clamp": 1, "select": 1, "exp": 2, "expm1": 4, "erf": 4, "erfc": 4}
 # eval_fn codes (bench_probe.cl) and the ranges their accuracy is checked on.
 ACCURACY_OPS = {"exp": (0, (-87.0, 88.0)), "expm1": (2, (-20.0, 20.0)), "erf": (4, (-6.0, 6.0)), "erfc": (6, (-6.0, 9.0))}
-# sg_shading.cl what-if builds: built-ins replaced by the candidates through macros.
-WHATIF = {"minmax_select": {"fmax": "cand_max", "fmin": "cand_min", "clamp": "cand_clamp", "select": "cand_select"},
-          "expm1_erf_erfc": {"expm1": "cand_expm1", "erf": "cand_erf", "erfc": "cand_erfc"}}
-WHATIF["all"] = {**WHATIF["minmax_select"], **WHATIF["expm1_erf_erfc"], "exp": "cand_exp"}
+# What-if builds of sg_shading.cl: VSGL_PLAIN_MATH masks (pmath.h), each against all built-ins.
+WHATIF = {"plain_minmax_select": 1, "plain_exp": 2, "plain_expm1_erf_erfc": 4, "plain_all": 7}
 
 
 # ============================================================================== environment
@@ -560,7 +573,7 @@ def environment(rt) -> dict:
 
     d = describe(rt.device)
     m = re.search(r"PoCL [\w.\-]+", d["platform_version"])
-    return {"device": d, "pocl": m.group(0) if m else None, "vector_width": rt.vw,
+    return {"device": d, "pocl": m.group(0) if m else None, "vector_width": rt.vw, "plain_math": rt.plain_math,
             "date": datetime.datetime.now().isoformat(timespec="seconds"), "python": platform.python_version(),
             "numpy": np.__version__, "machine": platform.machine(), "cpus": os.cpu_count(),
             "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None}
@@ -732,9 +745,8 @@ class Probes:
         return out
 
     def vmf_axis_length(self, runs=5, count=1 << 16) -> dict:
-        """ns per value of sg.h's vmf_sharpness_to_axis_length and of its trig-free candidate at
-        VW = 1 (as rsm_moments runs it) and at the runtime's VW, and their largest relative
-        difference on lam in [0, 8] (log-spaced too) and up to 2^30."""
+        """ns per value of sg.h's vmf_sharpness_to_axis_length at VW = 1 (as rsm_moments runs
+        it) and at the runtime's VW, on lam in [0, 8] and log-spaced up to 1e9."""
         rt = self.rt
         rng = np.random.default_rng(5)
         lam = np.concatenate([rng.uniform(0, 8, count // 2), 10 ** rng.uniform(-6, 9, count // 2)]).astype(np.float32)
@@ -743,19 +755,13 @@ class Probes:
         res = {}
         for vw in sorted({1, rt.vw}):
             k = rt.kernel("bench_probe", "vmf_axis_length", {"VW": vw})
-            ys = {}
-            for which, name in ((0, "sg_h"), (1, "candidate")):
-                ts = []
-                for _ in range(runs + 1):
-                    ts.append(_event_s(rt.run("bench_probe", k, (n // vw,), None, np.int32(n), np.int32(which), src, out)))
-                rt.events.clear()
-                ys[name] = rt.read(out, (n,)).astype(np.float64)
-                res[f"{name}_ns_vw{vw}"] = _med(ts[1:]) / n * 1e9
-            res["max_rel_diff"] = float(np.max(np.abs(ys["candidate"] - ys["sg_h"]) / np.maximum(ys["sg_h"], 1e-30)))
+            ts = [_event_s(rt.run("bench_probe", k, (n // vw,), None, np.int32(n), src, out)) for _ in range(runs + 1)]
+            rt.events.clear()
+            res[f"sg_h_ns_vw{vw}"] = _med(ts[1:]) / n * 1e9
         return res
 
     def accuracy(self, samples=20000) -> dict:
-        """Max relative error of the built-ins and their candidates against float64 (math.erf /
+        """Max relative error of the built-ins and their plain forms against float64 (math.erf /
         numpy), on ACCURACY_OPS ranges plus [-1, 1], where the float64 value is a normal float."""
         rt = self.rt
         k = rt.kernel("bench_probe", "eval_fn")
@@ -774,7 +780,7 @@ class Probes:
             r = ref[name](x.astype(np.float64))
             ok = (np.abs(r) > 1.2e-38) & (np.abs(r) < 3.4e38)
             row = {}
-            for label, c in (("builtin", code), ("candidate", code + 1)):
+            for label, c in (("builtin", code), ("plain", code + 1)):
                 buf = rt.buffer(nbytes=n * 4)
                 rt.run("bench_probe", k, (n // rt.vw,), None, np.int32(n), np.int32(c), rt.buffer(xp), buf)
                 y = rt.read(buf, (n,))[: len(x)].astype(np.float64)
@@ -1207,21 +1213,9 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
 
 
 # ============================================================================== what-if builds
-def candidate_block() -> str:
-    """The plain-arithmetic candidates of bench_probe.cl (between its CANDIDATES markers)."""
-    from .device import kernel_dir
-
-    with open(os.path.join(kernel_dir(), "bench_probe.cl"), encoding="utf-8") as fh:
-        src = fh.read()
-    a = src.index("BEGIN CANDIDATES */") + len("BEGIN CANDIDATES */")
-    return src[a:src.index("/* END CANDIDATES */")]
-
-
-def whatif_kernel(rt, substitutions: dict, defines: dict, program: str = "sg_shading", kernel: str = "sg_shade",
-                  options=()):
-    """cl_kernels/<program>.cl built unchanged except that the built-ins in `substitutions` are
-    macros for the bench_probe.cl candidates (PoCL defines the built-ins as macros: #undef first)
-    and `options` are added to the build options."""
+def whatif_kernel(rt, defines: dict, program: str = "sg_shading", kernel: str = "sg_shade", options=()):
+    """cl_kernels/<program>.cl built with `defines` over the runtime's (VSGL_PLAIN_MATH among
+    them) and extra build `options` (e.g. -cl-fast-relaxed-math), outside the runtime's cache."""
     import pyopencl as cl
 
     from .device import kernel_dir
@@ -1229,11 +1223,9 @@ def whatif_kernel(rt, substitutions: dict, defines: dict, program: str = "sg_sha
     kdir = kernel_dir()
     with open(os.path.join(kdir, f"{program}.cl"), encoding="utf-8") as fh:
         src = fh.read()
-    pre = ('#include "common.h"\n' + candidate_block() + "\n" + "".join(
-        f"#undef {a}\n#define {a}(...) {b}(__VA_ARGS__)\n" for a, b in substitutions.items()) + "#line 1\n"
-           if substitutions else "")
-    opts = ["-cl-std=CL1.2", f"-I{kdir}"] + [f"-D{k}={v}" for k, v in sorted({"VW": rt.vw, **defines}.items())]
-    prog = cl.Program(rt.context, pre + src)
+    d = {**rt.base_defines, **defines}
+    opts = ["-cl-std=CL1.2", f"-I{kdir}"] + [f"-D{k}={v}" for k, v in sorted(d.items())]
+    prog = cl.Program(rt.context, src)
     prog.build(options=opts + list(options))   # warning-free like the pipeline's builds
     return cl.Kernel(prog, kernel)
 
@@ -1250,9 +1242,10 @@ def _diff(got, ref) -> dict:
 
 
 def whatif_bench(pipe: Pipeline, runs: int) -> dict:
-    """sg_shading with the candidates (WHATIF variants) and with -cl-fast-relaxed-math, and
-    vpl_gather with the min/max/select candidates, against the pipeline's builds, interleaved,
-    on the benchmark inputs: speedup and the largest output difference."""
+    """sg_shading built with each WHATIF mask of plain-arithmetic forms, and with the pipeline's
+    mask plus -cl-fast-relaxed-math, and vpl_gather with the pipeline's mask, each against the
+    same kernel with every built-in (VSGL_PLAIN_MATH=0), interleaved, on the benchmark inputs:
+    speedup over the built-in build and the largest output difference from it."""
     rt, gb = pipe.rt, pipe.gb
     n, npix = gb["npad"], gb["npix"]
     out_d, out_s = rt.buffer(nbytes=n * 12), rt.buffer(nbytes=n * 12)
@@ -1284,32 +1277,36 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
             return {name: t}
         return run
 
-    shade = {"pipeline": whatif_kernel(rt, {}, pipe.defines)}
-    shade.update({name: whatif_kernel(rt, sub, pipe.defines) for name, sub in WHATIF.items()})
-    shade["fast_math"] = whatif_kernel(rt, {}, pipe.defines, options=("-cl-fast-relaxed-math",))
-    vk = {"vpl_pipeline": whatif_kernel(rt, {}, vdef, "vpl_gather", "vpl_gather"),
-          "vpl_minmax_select": whatif_kernel(rt, WHATIF["minmax_select"], vdef, "vpl_gather", "vpl_gather")}
+    builtin = {**pipe.defines, "VSGL_PLAIN_MATH": 0}
+    shade = {"builtin": whatif_kernel(rt, builtin)}
+    shade.update({name: whatif_kernel(rt, {**pipe.defines, "VSGL_PLAIN_MATH": m}) for name, m in WHATIF.items()})
+    shade["fast_math"] = whatif_kernel(rt, pipe.defines, options=("-cl-fast-relaxed-math",))
+    vk = {"vpl_builtin": whatif_kernel(rt, {**vdef, "VSGL_PLAIN_MATH": 0}, "vpl_gather", "vpl_gather"),
+          "vpl_pipeline": whatif_kernel(rt, vdef, "vpl_gather", "vpl_gather")}
     fns = {name: shading(k, name) for name, k in shade.items()}
     fns.update({name: gather(k, name) for name, k in vk.items()})
     times = interleave(fns, runs)
     t = {k: _med(v) for k, v in times.items()}
     res = {}
     for name in shade:
-        if name == "pipeline":
+        if name == "builtin":
             continue
-        res[name] = {"substitutions": WHATIF.get(name, {}), "options": "-cl-fast-relaxed-math" if name == "fast_math" else "",
-                     "ms": t[name] * 1e3, "speedup": t["pipeline"] / t[name], **_diff(outs[name], outs["pipeline"])}
-    vpl = {"substitutions": WHATIF["minmax_select"], "ms": t["vpl_minmax_select"] * 1e3,
-           "speedup": t["vpl_pipeline"] / t["vpl_minmax_select"], "pipeline_ms": t["vpl_pipeline"] * 1e3,
-           **_diff(outs["vpl_minmax_select"], outs["vpl_pipeline"])}
-    return {"builtin_ms": t["pipeline"] * 1e3, "variants": res, "vpl_gather_minmax_select": vpl}
+        mask = WHATIF.get(name, rt.plain_math)
+        res[name] = {"plain_math": mask, "options": "-cl-fast-relaxed-math" if name == "fast_math" else "",
+                     "pipeline": name != "fast_math" and mask == rt.plain_math,
+                     "ms": t[name] * 1e3, "speedup": t["builtin"] / t[name], **_diff(outs[name], outs["builtin"])}
+    vpl = {"plain_math": rt.plain_math, "ms": t["vpl_pipeline"] * 1e3, "builtin_ms": t["vpl_builtin"] * 1e3,
+           "speedup": t["vpl_builtin"] / t["vpl_pipeline"], **_diff(outs["vpl_pipeline"], outs["vpl_builtin"])}
+    return {"builtin_ms": t["builtin"] * 1e3, "pipeline_plain_math": rt.plain_math, "variants": res,
+            "vpl_gather": vpl}
 
 
 # ============================================================================== cost model
-def cost_model(per_pair: Counter, builtins: dict, ns_per_flop: float) -> list[dict]:
+def cost_model(per_pair: Counter, builtins: dict, ns_per_flop: float, plain_math: int = 0) -> list[dict]:
     """Predicted ns per pixel-VSGL pair: each op's count x its measured cost. + - * and unary
     minus cost one flop of the FMA probe (two fuse into one FMA); / and the built-ins cost their
-    microbenchmark; comparisons one flop; ?: a select."""
+    microbenchmark, in the form the `plain_math` mask (pmath.h) builds; comparisons one flop;
+    ?: a select."""
     rows = []
     for op, cnt in per_pair.items():
         if op in ("int", "mem", "logic"):
@@ -1319,7 +1316,9 @@ def cost_model(per_pair: Counter, builtins: dict, ns_per_flop: float) -> list[di
         elif op == "/":
             ns = builtins["div"]["ns_per_call_lane"]
         elif op == "?:":
-            ns = builtins["cand_select"]["ns_per_call_lane"]
+            ns = builtins["plain_select"]["ns_per_call_lane"]
+        elif op in PLAIN_BIT and plain_math & PLAIN_BIT[op]:
+            ns = builtins[PLAIN_FOR[op]]["ns_per_call_lane"]
         elif op in builtins:
             ns = builtins[op]["ns_per_call_lane"]
         else:
@@ -1446,11 +1445,11 @@ def _run(P, pipe, say, t_start, quick):
     say("Embree: pipeline vs bare embreex")
     embree = embree_bench(pipe, P["runs"])
 
-    say("what-if: sg_shading rebuilt with the plain-arithmetic candidates")
+    say("what-if: sg_shading with built-ins vs pmath.h's plain forms")
     whatif = whatif_bench(pipe, P["whatif_runs"])
 
     ns_per_flop = 1.0 / stages["fma_probe"]["gflops"]
-    cm = cost_model(counts["per_pair"], builtins, ns_per_flop)
+    cm = cost_model(counts["per_pair"], builtins, ns_per_flop, rt.plain_math)
     measured_ns_pair = t["sg_shading"] / (npad * K) * 1e9 * (K * f_pair / max(flops_per_pixel, 1))
 
     ratios = {
@@ -1461,22 +1460,19 @@ def _run(P, pipe, say, t_start, quick):
         "embree_pipeline_vs_bare": embree["pipeline_rays_per_s"] / embree["bare_rays_per_s"],
     }
     met = {k: (ratios[k] >= v if op == ">=" else ratios[k] <= v) for k, (op, v) in TARGETS.items()}
-    sp = whatif["variants"]["all"]["speedup"]   # sg_shading with every candidate, same inputs
-    projected = {"shading_vs_fma_probe": ratios["shading_vs_fma_probe"] * sp,
-                 "vsgl_vs_vpl_cost": ratios["vsgl_vs_vpl_cost"] / sp, "opencl_vs_numpy": ratios["opencl_vs_numpy"] * sp}
     fl = {"per_pair": f_pair, "per_lobe": f_lobe, "per_pixel_measured_set": flops_per_pixel,
           "active_lobes": {"diffuse": n_d, "specular": n_s, "vsgls": K},
           "per_pair_ops": dict(counts["per_pair"]), "per_function": {k: flops(v) for k, v in counts["functions"].items()},
           "per_function_ops": {k: dict(v) for k, v in counts["functions"].items()},
           "convention": "one per arithmetic operator (+ - * /, unary minus, compound assignment, ?:) or built-in call "
-                        "after constant folding; every branchless path counted; comparisons, logic, integer and "
+                        "after constant folding; every branchless path counted except rare-case `if (RANY(mask))` bodies; "
+                        "pmath.h's pm_* count as the one built-in each stands for; comparisons, logic, integer and "
                         "pointer arithmetic, loads and stores are not flops (listed as cmp/logic/int/mem)"}
     return {
         "device": env["device"], "environment": env, "preset": {k: list(v) if isinstance(v, tuple) else v for k, v in P.items()},
         "quick": bool(quick), "scene": pipe.scene.name, "pixels": pipe.gb["npix"], "npad": npad, "vsgls": K,
         "rsm_texels": texels, "defines": pipe.defines,
         "ratios": ratios, "targets": {k: f"{op} {v}" for k, (op, v) in TARGETS.items()}, "targets_met": met,
-        "ratios_projected_with_candidates": projected,
         "peak": {**peak, "fma_probe_gflops": stages["fma_probe"]["gflops"],
                  "fma_probe_vs_peak": stages["fma_probe"]["gflops"] / peak["gflops"] if peak.get("gflops") else None},
         "stages": stages, "fma_probe_shapes": shapes, "fma_probe_best": best, "flops": fl,
@@ -1569,41 +1565,37 @@ def table(res: dict) -> str:
           f"glossy {nres['max_rel_diff_glossy']:.2e}.", "",
           f"## Built-ins on this device (VW = {res['builtin_vector_width']}; ns per call per lane, device-wide; "
           "FMA-eq = the cost in plain a*b + c FMAs measured beside it)", "",
-          "| built-in | per pair in sg_shading | ns | FMA-eq | candidate | ns | FMA-eq | speedup |",
+          "| built-in | per pair in sg_shading | ns | FMA-eq | plain form (pmath.h) | ns | FMA-eq | speedup |",
           "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]
     uses = res["flops"]["per_pair_ops"]
     b = res["builtins"]
     for name, v in b.items():
-        if name.startswith("cand_"):
+        if name.startswith("plain_"):
             continue
-        c = CANDIDATE_FOR.get(name)
+        c = PLAIN_FOR.get(name)
         cs = (f"{c} | {b[c]['ns_per_call_lane']:.3f} | {b[c]['ns_per_call_lane'] / b[c]['base_ns']:.1f} | "
               f"{v['ns_per_call_lane'] / max(b[c]['ns_per_call_lane'], 1e-6):.1f}x") if c else " | | |"
         used = uses.get("/" if name == "div" else name, 0)
         L.append(f"| {name} | {used or ''} | {v['ns_per_call_lane']:.3f} | {v['ns_per_call_lane'] / v['base_ns']:.1f} | {cs} |")
     L += ["", "Accuracy (max relative error vs float64 where the result is a normal float):", "",
-          "| function | range | built-in | candidate |", "| --- | --- | ---: | ---: |"]
+          "| function | range | built-in | plain form |", "| --- | --- | ---: | ---: |"]
     for k, v in res["accuracy"].items():
-        L.append(f"| {k} | [{v['range'][0]:g}, {v['range'][1]:g}] and [-1, 1] | {v['builtin']:.2e} | {v['candidate']:.2e} |")
+        L.append(f"| {k} | [{v['range'][0]:g}, {v['range'][1]:g}] and [-1, 1] | {v['builtin']:.2e} | {v['plain']:.2e} |")
     vm = res["vmf_axis_length"]
     widths = sorted(int(k[len("sg_h_ns_vw"):]) for k in vm if k.startswith("sg_h_ns_vw"))
-    L += ["", "vmf_sharpness_to_axis_length (rsm_moments calls it once per texel, at VW = 1), ns per value, "
-              "sg.h / trig-free candidate: " +
-          ", ".join(f"VW {w}: {vm[f'sg_h_ns_vw{w}']:.2f} / {vm[f'candidate_ns_vw{w}']:.2f}" for w in widths) +
-          f"; largest relative difference {vm['max_rel_diff']:.1e}."]
+    L += ["", "vmf_sharpness_to_axis_length (rsm_moments calls it once per texel, at VW = 1), ns per value: " +
+          ", ".join(f"VW {w}: {vm[f'sg_h_ns_vw{w}']:.2f}" for w in widths) + "."]
     w = res["whatif"]
-    L += ["", f"## What-if: sg_shading.cl rebuilt with candidates (built-in build {w['builtin_ms']:.2f} ms)", "",
-          "| variant | ms | speedup | max rel diff |", "| --- | ---: | ---: | ---: |"]
+    L += ["", f"## What-if: sg_shading.cl with built-ins or pmath.h's plain forms (all built-ins: "
+              f"{w['builtin_ms']:.2f} ms; the pipeline builds VSGL_PLAIN_MATH={w['pipeline_plain_math']})", "",
+          "| variant | VSGL_PLAIN_MATH | ms | speedup over built-ins | max rel diff |", "| --- | ---: | ---: | ---: | ---: |"]
     for k, v in w["variants"].items():
-        what = ", ".join(v["substitutions"]) or v["options"]
+        name = k + (" (-cl-fast-relaxed-math)" if v["options"] else "") + (" = the pipeline" if v["pipeline"] else "")
         bad = f", {v['nonfinite_pixels']} non-finite pixels" if v["nonfinite_pixels"] else ""
-        L.append(f"| {k} ({what}) | {v['ms']:.2f} | {v['speedup']:.2f}x | {v['max_rel_diff']:.1e}{bad} |")
-    vv = w["vpl_gather_minmax_select"]
-    L.append(f"| vpl_gather with fmax, fmin, clamp, select candidates ({vv['pipeline_ms']:.2f} ms as built) | "
+        L.append(f"| {name} | {v['plain_math']} | {v['ms']:.2f} | {v['speedup']:.2f}x | {v['max_rel_diff']:.1e}{bad} |")
+    vv = w["vpl_gather"]
+    L.append(f"| vpl_gather as the pipeline builds it (all built-ins: {vv['builtin_ms']:.2f} ms) | {vv['plain_math']} | "
              f"{vv['ms']:.2f} | {vv['speedup']:.2f}x | {vv['max_rel_diff']:.1e} |")
-    pr = res["ratios_projected_with_candidates"]
-    L += ["", "Ratios projected with every candidate (measured ratio x the `all` speedup; VPL gather as built): " +
-          ", ".join(f"{k} {v:.3g}" for k, v in pr.items()) + "."]
     cm = res["cost_model"]
     L += ["", f"## Cost model of one pixel-VSGL pair (both lobes): predicted {cm['predicted_ns_per_pair']:.1f} ns, "
               f"measured {cm['measured_ns_per_pair']:.1f} ns", "", "| op | count | ns each | ns per pair | share |",

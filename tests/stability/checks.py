@@ -48,17 +48,14 @@ KNOWN_SEEN: dict = {}
 # strict-xfail case with its exact inputs in tests/stability/test_hard_cases.py, which starts to
 # XPASS (and so fails) once the kernel is fixed, and the stress script lists them.
 KNOWN = {
-    "axis-length-ulp": "vmf_sharpness_to_axis_length for lam in ~[1e-3, 0.5] (r < 0.5) is off by up to 3.04 ulp, "
-                       "above the 3 ulp tests/test_sgmath.py states for it (measured 2.5 there), for ~1e-6 of inputs: "
-                       "lam = 0.02266483 -> 0.0075546545 (root 0.00755466, -3.02 ulp), 0.18687744 -> 0.06213197 "
-                       "(+3.04 ulp) (sg.h vmf_sharpness_to_axis_length: trig solve + one Newton step)",
-    "overflow": "shade_points gives +Inf where the radiance exceeds FLT_MAX, and a capped (too small) value where "
-                "an intermediate does (the glossy factor is capped at FLT_MAX before amp and c multiply it): e.g. "
-                "a zero-variance VSGL at or next to a mirror-like receiver (sg.h sg_glossy_ndf/asg, sg_shading.cl)",
-    "underflow-chain": "shade_points: e^{log_a} is taken before the 1/(2 pi sigma^2) and Psi / glossy factors "
-                       "multiply it (and the ASG Gaussian factor is exponentiated on its own), so a representable "
-                       "result is flushed to 0 when an intermediate underflows (VSGL_MATH.md §7 #18, sg.h "
-                       "sg_incoming, sg_glossy_asg)",
+    "overflow": "shade_points saturates at FLT_MAX where the radiance exceeds it, and gives a capped (too small) "
+                "value where only an intermediate does (the glossy factor is capped at FLT_MAX before amp and c "
+                "multiply it): e.g. a zero-variance VSGL at or next to a mirror-like receiver (sg.h "
+                "sg_glossy_ndf/asg, sg_shading.cl)",
+    "underflow-chain": "shade_points: the Psi / glossy factors multiply the amplitude after it is exponentiated "
+                       "(sg_incoming carries ln A only through 1/(2 pi sigma^2), §7 #18), and the ASG Gaussian "
+                       "factor is exponentiated on its own, so a representable result is flushed to 0 when such a "
+                       "product's intermediate underflows (sg.h sg_incoming, sg_glossy_asg)",
 }
 
 
@@ -423,8 +420,7 @@ def check_axis_length(rng, n, focus=None):
     and the round trip lam -> r -> lam (vmf_axis_length_to_sharpness, one call):
     - finite; 0 <= r <= 1;
     - vs the float64 root (the bounds of tests/test_sgmath.py, r being a float32): r >= 0.5:
-      1e-7 absolute; r < 0.5: 3 ulp(r) + 2^-149 (errors up to 3.1 ulp count against KNOWN
-      "axis-length-ulp": the device reaches 3.04 ulp); lam >= 8: |(1 - r) - e| < ulp(r) = 2^-24, i.e. r
+      1e-7 absolute; r < 0.5: 3 ulp(r) + 2^-149; lam >= 8: |(1 - r) - e| < ulp(r) = 2^-24, i.e. r
       faithfully rounded (one of the two float32 neighbours of the root; 1 - r is exact, Sterbenz;
       measured up to 0.84 ulp just above the lam = 8 branch switch, where two Newton steps from
       e = 1/lam - 1/(2 lam^2) are not quite converged); lam > 2^25: exactly 1 (§1.7 step 6);
@@ -449,11 +445,7 @@ def check_axis_length(rng, n, focus=None):
     ulp = np.spacing(rw.astype(f32)).astype(np.float64)
     bound = np.where(rw >= 0.5, 1e-7, 3 * ulp + DENORM_MIN)
     cut = l64 > 2.0 ** 25
-    # up to 3.1 ulp for r < 0.5 is KNOWN "axis-length-ulp"
-    err = np.abs(r - rw)
-    ulp_excess = (rw < 0.5) & (err > 3 * ulp + DENORM_MIN) & (err <= 3.1 * ulp + DENORM_MIN) & ~cut
-    rep.within("r vs float64 root", np.where(cut, 0, r), np.where(cut, 0, rw), bound,
-               known={"axis-length-ulp": ulp_excess}, lam=lam)
+    rep.within("r vs float64 root", np.where(cut, 0, r), np.where(cut, 0, rw), bound, lam=lam)
     rep.require("r = 1 above 2^25", ~cut | (r == 1.0), lam=lam, r=r)
     big = (l64 >= 8) & ~cut
     rep.within("1 - r vs float64 (lam >= 8)", (1 - r)[big], ew[big], 2.0 ** -24, lam=lam[big])
@@ -929,8 +921,8 @@ def check_shading(rng, n, methods=METHODS[0], smith="correlated", scale=None):
     allc = {**cols, **vcols}
     M = shading_model(vs, x, nrm, v, kd, ks, rough, methods, smith, rng)
     over = M["over"]
-    rep.require("finite", np.all(np.isfinite(d), 1) & np.all(np.isfinite(s), 1), known={"overflow": over},
-                diffuse=d, glossy=s, **allc)
+    # finite unconditionally: sums beyond FLT_MAX saturate there (sg_shading.cl)
+    rep.require("finite", np.all(np.isfinite(d), 1) & np.all(np.isfinite(s), 1), diffuse=d, glossy=s, **allc)
     rep.require(">= 0", ~np.any(d < 0, 1) & ~np.any(s < 0, 1), diffuse=d, glossy=s, **allc)
     rep.require("energy: L_d <= kd c/pi int G(xi_p)/(2 pi sigma^2)", np.all(d <= M["energy"], 1), diffuse=d,
                 bound=M["energy"], known={"overflow": over}, **allc)
@@ -1038,10 +1030,10 @@ def check_shading_linearity(rng, n, methods=METHODS[0], smith="correlated"):
     for part, i in (("diffuse", 0), ("glossy", 1)):
         a, ka, b, ab, z = (outs[key][i] for key in ("A", "kA", "B", "AB0", "0"))
         allv = np.stack([a, ka, b, ab])
-        # +Inf without NaN: a radiance beyond FLT_MAX (KNOWN "overflow"; test_shading's float64 model
-        # checks that Inf appears only there)
-        over = np.any(np.isposinf(allv), axis=(0, 2)) & ~np.any(np.isnan(allv), axis=(0, 2))
-        rep.require(f"{part} finite", np.all(np.isfinite(allv), axis=(0, 2)), known={"overflow": over}, **cols)
+        # finite unconditionally (radiance beyond FLT_MAX saturates); a saturated value breaks the
+        # linearity checks below, which count it against KNOWN "overflow"
+        over = np.any(allv >= FLT_MAX, axis=(0, 2))
+        rep.require(f"{part} finite", np.all(np.isfinite(allv), axis=(0, 2)), **cols)
         rep.within(f"{part}: out(k A) = k out(A)", ka, float(k) * a, 4 * EPS * float(k) * a + FLT_MIN,
                    known={"overflow": over}, k=np.full(n, k), **cols)
         rep.within(f"{part}: out(A + B + empty) = out(A) + out(B)", ab, a + b, 4 * EPS * (a + b) + FLT_MIN,

@@ -43,6 +43,6 @@ def pytest_terminal_summary(terminalreporter):
         tr.write_line(f"  {n:>12,}  {name}")
     seen = getattr(checks, "KNOWN_SEEN", {})
     if seen:
-        tr.write_line("known device problems met (strict xfail cases in test_hard_cases.py):")
+        tr.write_line("known device problems met (checks.KNOWN: below FLT_MIN intermediates and saturation, documented):")
         for kid, (count, example) in sorted(seen.items()):
             tr.write_line(f"  {kid}: {count} cases; e.g. {example[:400]}")

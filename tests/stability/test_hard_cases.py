@@ -76,9 +76,6 @@ LAM_TINY = [0.0, DENORM, 1e-38, 1e-30, 1e-8]
 LAM_HUGE = [2.0 ** 41, 2.0 ** 45, 1e20, 3e38, float(f32(FLT_MAX))]
 LAM_HARD = LAM_TINY + LAM_HUGE
 
-SG_INTEGRAL_BUG = ("sg_integral(lam) = 0 for lam > FLT_MAX/2: -2 lam overflows to -inf and expm1(-inf)/(-inf) = 0 "
-                   "(sg.h sg_expm1_over_x(-2 lam)); the true 2 pi/lam is a normal float32: 2.0943951e-38 at "
-                   "lam=3e38, 1.8464624e-38 at lam=FLT_MAX")
 
 
 @pytest.mark.parametrize("lam", [pytest.param(v, id=lam_id(v)) for v in LAM_HARD])
@@ -88,12 +85,12 @@ def test_sg_integral_finite_and_in_range(lam):
     assert math.isfinite(got) and 0 <= got <= 4 * math.pi * (1 + 4 * EPS), got
 
 
-@pytest.mark.parametrize("lam", [pytest.param(v, id=lam_id(v), marks=[xfail(SG_INTEGRAL_BUG)] if v > 1.7e38 else [])
-                                 for v in LAM_HARD])
+@pytest.mark.parametrize("lam", [pytest.param(v, id=lam_id(v)) for v in LAM_HARD])
 def test_sg_integral_accuracy(lam):
     """vs 2 pi (1 - e^{-2 lam})/lam in float64: 4 EPS relative (E(x) = expm1(x)/x has condition <= 1;
     the roundings of expm1, the divide and 4 pi), + FLT_MIN. No clamp: lam = 2^45 gives
-    2 pi/2^45 = 1.7857887e-13; 3e38 should give 2.0943951e-38, a normal float."""
+    2 pi/2^45 = 1.7857887e-13, 3e38 gives 2.0943951e-38 (sg.h writes 2 pi (1 - e^{-2 lam})/lam,
+    so -2 lam cannot overflow)."""
     got = float(call(sgmath.sg_integral, [lam])[0])
     want = float(O.sg_integral(float(f32(lam))))
     assert abs(got - want) <= 4 * EPS * want + 0.5 * FLT_MIN, (lam, got, want)
@@ -115,15 +112,12 @@ def test_axis_length_hard(lam):
     assert abs(got - r[0]) <= 3 * ulp + DENORM, (lam, got, r[0])
 
 
-AXIS_ULP = ("vmf_sharpness_to_axis_length exceeds its stated 3 ulp (tests/test_sgmath.py, r < 0.5) for ~1e-6 of "
-            "sharpnesses in [1e-3, 0.5] (KNOWN 'axis-length-ulp'): lam = 0.02266483 -> 0.0075546545, root 0.00755466 "
-            "(-3.02 ulp); lam = 0.18687744 -> 0.06213197, root 0.06213196 (+3.04 ulp); the float64 root by bisection + "
-            "Newton (checks.banerjee_axis_length64, cross-checked against tests/sg_oracles.py)")
 
 
-@pytest.mark.xfail(strict=True, reason=AXIS_ULP)
 @pytest.mark.parametrize("lam", [0.02266483, 0.18687744])
 def test_axis_length_within_3_ulp(lam):
+    """The two sharpnesses where sg.h's former trigonometric root (Peters 2016 + one Newton step)
+    was 3.02 and 3.04 ulp off; the Newton iteration from the rational guess is within 3."""
     got = float(call(sgmath.vmf_sharpness_to_axis_length, [lam])[0])
     r, _ = C.banerjee_axis_length64(np.array([float(f32(lam))]))
     assert abs(got - r[0]) <= 3 * float(np.spacing(f32(r[0]))), (lam, got, r[0])
@@ -156,26 +150,13 @@ def test_axis_length_to_sharpness_hard(r):
 
 # ============================================================================ #1-#4, #16: hemisphere, Psi
 Z_HARD = [(-1.0, "-1"), (-0.5, "-0.5"), (-1e-8, "-1e-8"), (0.0, "0"), (1e-8, "+1e-8"), (0.5, "0.5"), (1.0, "1")]
-HEMI_BUG = ("tau = lam sqrt((lam/2 + A)/((lam + B) lam + C)) overflows for lam > ~1.8e19: (lam + B) lam = inf, tau = 0, "
-            "so the lam -> 0 branch s = (1 + z)/2 is taken (sg.h sg_hemi_factor); e.g. vmf_hemisphere_fraction(0.5, 1e20) "
-            "= 0.75 and (-0.5, 1e20) = 0.25 (true 1 and 0), sg_hemisphere_integral(0.5, 1e20) = 4.712389e-20 (true "
-            "6.2831853e-20)")
 
 
-def _hemi_bug(z, lam):
-    return lam > 1.8e19 and z not in (-1.0, 0.0, 1.0)
+def _zl_params():
+    return [pytest.param(z, lam, id=f"z={zn}-{lam_id(lam)}") for lam in LAM_HARD for z, zn in Z_HARD]
 
 
-def _zl_params(bug=None, reason=""):
-    out = []
-    for lam in LAM_HARD:
-        for z, zn in Z_HARD:
-            marks = [xfail(reason)] if bug is not None and bug(z, lam) else []
-            out.append(pytest.param(z, lam, id=f"z={zn}-{lam_id(lam)}", marks=marks))
-    return out
-
-
-@pytest.mark.parametrize("z, lam", _zl_params(_hemi_bug, HEMI_BUG))
+@pytest.mark.parametrize("z, lam", _zl_params())
 def test_hemisphere_hard(z, lam):
     """sg_hemisphere_integral and vmf_hemisphere_fraction (§1.6): finite; 0 <= H <= int G; 0 <= V <= 1;
     vs the §1.6 formula in float64 at the float32 inputs: ERF_ULP (|value| + peak) + FLT_MIN
@@ -195,21 +176,9 @@ def test_hemisphere_hard(z, lam):
     assert abs(V - wantV) <= ERF_ULP * (abs(wantV) + 1), (z, lam, V, wantV)
 
 
-PSI_T_BUG = ("Psi accurate: t = lam sqrt(((lam + A) lam + B)/2 / (((lam + C) lam + D) lam + E)) overflows: for "
-             "lam > ~7e12 the cubic denominator is inf, t = 0 and the t -> 0 branch f = (1 + z)/2 is taken: "
-             "sg_clamped_cosine_integral([-0.5, 0, 0.5], [2^45]*3) = [1.4210855e-14, 2.8421709e-14, 4.2632564e-14], "
-             "true [0, 3.8e-21, 2.842e-14]; for lam > ~1.8e19 inf/inf = NaN, clamp(NaN, 0, 1) = 0, so Psi = 2 L = 0 "
-             "even at z = 1: ([1.0], [1e20]) = 0, true 2e-20 (sg.h sg_clamped_cosine_accurate)")
 
 
-def _psi_bug(z, lam):
-    # 3e38 and FLT_MAX fail the same way, but their true values (2z/lam < 7e-39) are below FLT_MIN
-    if 7e12 < lam < 1.8e19:
-        return abs(z) != 1.0
-    return 1.8e19 < lam < 1e30 and z in (0.5, 1.0)
-
-
-@pytest.mark.parametrize("z, lam", _zl_params(_psi_bug, PSI_T_BUG))
+@pytest.mark.parametrize("z, lam", _zl_params())
 def test_clamped_cosine_accurate_hard(z, lam):
     """Psi accurate (§5.3c): finite; 0 <= Psi <= (1/pi) int G; vs the float64 formula (exact U, L):
     ERF_ULP (|value| + 2 U) + FLT_MIN; at z = +-1 the exact 2 U, 2 L to 1e-6 relative + FLT_MIN (§5.3c
@@ -226,16 +195,9 @@ def test_clamped_cosine_accurate_hard(z, lam):
         assert abs(got - ref) <= 1e-6 * ref + FLT_MIN, (z, lam, got, ref)
 
 
-SG_COSINE_NAN = ("sg_cosine: l2 = 2 lam/(2 + lam) is inf/3e38 = inf for lam > FLT_MAX/2, and exp(inf (z - 1)) at z = 1 is "
-                 "exp(inf * 0) = NaN: sg_clamped_cosine_integral([1.0], [3e38], method='sg_cosine') = nan (true "
-                 "2/(2 + lam) = 6.67e-39) (sg.h sg_clamped_cosine_cheap)")
 
 
-def _cheap_bug(z, lam):
-    return lam > 1.7e38 and z == 1.0
-
-
-@pytest.mark.parametrize("z, lam", _zl_params(_cheap_bug, SG_COSINE_NAN))
+@pytest.mark.parametrize("z, lam", _zl_params())
 def test_clamped_cosine_sg_cosine_hard(z, lam):
     """Psi sg_cosine (§5.3a): finite, >= 0, vs 2 exp(2 lam/(2 + lam) (z - 1))/(2 + lam) in float64:
     8 EPS relative (exponent in [-4, 0]) + FLT_MIN."""
@@ -259,29 +221,22 @@ AXES = [("equal", 0.0), ("near-equal-1e-7", 1e-7), ("orthogonal", 0.5 * math.pi)
         ("near-opposite-1e-7", math.pi - 1e-7), ("opposite", math.pi)]
 LAM_PAIRS = [(0.0, 0.0), (DENORM, DENORM), (1e-38, 1e-30), (1e-30, 1.0), (1e-8, 1e-8), (1.0, 1.0), (2.292504, 100.0),
              (LAM_MAX, LAM_MAX), (LAM_MAX, 1e-8), (LAM_MAX, 0.0), (2.0 ** 45, 2.0 ** 45), (1e20, 1.0), (3e38, 3e38)]
-PRODUCT_OVERFLOW = ("sg_product: |u|^2 = |lam1 xi1 + lam2 xi2|^2 overflows for lam >~ 1.8e19, so lam = |u| = inf, the "
-                    "axis u rsqrt(inf) = (0, 0, 0) and log_a = -lam1 lam2 |d|^2/inf = -0 or NaN: lam1 = 1e20, lam2 = 1, "
-                    "axes (0,0,1), (0,0,1): axis (0,0,0), lam inf, log_a -0 (true 1e20 + 1, 0), and the exact product "
-                    "integral 0 (true 2 pi/1e20 = 6.28e-20); lam1 = lam2 = 3e38: axis (0,0,nan), lam inf, log_a nan, "
-                    "integral nan (sg.h sg_product: 'no cap needed, the inputs are capped' does not hold for sgmath or "
-                    "VSGLSet inputs)")
-IWASAKI_NAN = ("sg_product_integral(approximate=True) = nan for lam1 = lam2 = 3e38: s = lam1 + lam2 = inf, lam1 lam2/s = "
-               "inf/inf (sg.h sg_product_integral_approx); true 2 pi/6e38 ~ 1e-38")
 
 
 def _product_params():
-    out = []
-    for l1, l2 in LAM_PAIRS:
-        for name, th in AXES:
-            marks = [xfail(PRODUCT_OVERFLOW)] if max(l1, l2) > 1.8e19 else []
-            out.append(pytest.param(l1, l2, th, id=f"{lam_id(l1)},{lam_id(l2)[4:]}-{name}", marks=marks))
-    return out
+    return [pytest.param(l1, l2, th, id=f"{lam_id(l1)},{lam_id(l2)[4:]}-{name}") for l1, l2 in LAM_PAIRS
+            for name, th in AXES]
 
 
 def _product_inputs(l1, l2, theta):
     a1 = (ROT @ POLE)[None].astype(f32)
     a2 = (ROT @ _tilted(theta))[None].astype(f32)
     return a1, f32([l1]), a2, f32([l2])
+
+
+def _clamped(lam):
+    """sg.h's products clamp each sharpness to 2^41 (§1.9): the oracle takes the clamped value."""
+    return np.minimum(lam, f32(LAM_MAX))
 
 
 @pytest.mark.parametrize("lam1, lam2, theta", _product_params())
@@ -291,6 +246,7 @@ def test_sg_product_hard(lam1, lam2, theta):
     equal lobes give lam = 0 within 4 EPS (lam1 + lam2) and an arbitrary unit axis)."""
     a1, l1, a2, l2 = _product_inputs(lam1, lam2, theta)
     ax, lam, la = call(sgmath.sg_product, a1, l1, a2, l2)
+    l1, l2 = _clamped(l1), _clamped(l2)
     assert np.all(np.isfinite(ax)) and np.isfinite(lam[0]) and np.isfinite(la[0]), (ax, lam, la)
     assert la[0] <= 0 and abs(np.linalg.norm(ax[0].astype(np.float64)) - 1) <= 4 * EPS
     oax, olam, ola, _ = O.sg_product(a1.astype(np.float64), l1.astype(np.float64), a2.astype(np.float64),
@@ -302,31 +258,16 @@ def test_sg_product_hard(lam1, lam2, theta):
         assert C.angle(ax, oax)[0] <= ang_tol[0], (ax, oax)
 
 
-IWASAKI_NAN = ("sg_product_integral(approximate=True) for lam1 = lam2 = 3e38: s = lam1 + lam2 = inf, lam1 lam2/s = "
-               "inf/inf = NaN, and fmin(NaN, 4 pi) returns 4 pi = 12.566371 (sg.h sg_product_integral_approx); the "
-               "approximation's value 2 pi/6e38 ~ 1e-38 (the exact integral 2 pi/6e38 too)")
 
 
-def _pi_params(approx):
-    out = []
-    for l1, l2 in LAM_PAIRS:
-        for name, th in AXES:
-            marks = []
-            if max(l1, l2) > 1.8e19 and not approx:
-                marks = [xfail(PRODUCT_OVERFLOW)]
-            elif approx and float(f32(l1)) + float(f32(l2)) > FLT_MAX:
-                marks = [xfail(IWASAKI_NAN)]
-            out.append(pytest.param(l1, l2, th, id=f"{lam_id(l1)},{lam_id(l2)[4:]}-{name}", marks=marks))
-    return out
-
-
-@pytest.mark.parametrize("lam1, lam2, theta", _pi_params(False))
+@pytest.mark.parametrize("lam1, lam2, theta", _product_params())
 def test_sg_product_integral_exact_hard(lam1, lam2, theta):
     """Exact product integral (§1.5): finite, >= 0, <= min(int G1, int G2) (8 EPS); vs
     e^{ln A} 4 pi E(-2 lam) in float64: relative la_tol + min(1, 1/lam) lam_tol + 8 EPS (the product
     bounds propagated), + FLT_MIN; opposite lobes of 2^41 give exactly 0 (ln A = -2^42)."""
     a1, l1, a2, l2 = _product_inputs(lam1, lam2, theta)
     got = float(call(sgmath.sg_product_integral, a1, l1, a2, l2)[0])
+    l1, l2 = _clamped(l1), _clamped(l2)
     L1, L2 = float(l1[0]), float(l2[0])
     assert math.isfinite(got) and 0 <= got <= min(O.sg_integral(L1), O.sg_integral(L2)) * (1 + 8 * EPS) + FLT_MIN
     _, olam, ola, _ = O.sg_product(a1.astype(np.float64), np.array([L1]), a2.astype(np.float64), np.array([L2]))
@@ -336,7 +277,7 @@ def test_sg_product_integral_exact_hard(lam1, lam2, theta):
     assert abs(got - want) <= rel * want + FLT_MIN, (got, want)
 
 
-@pytest.mark.parametrize("lam1, lam2, theta", _pi_params(True))
+@pytest.mark.parametrize("lam1, lam2, theta", _product_params())
 def test_sg_product_integral_iwasaki_hard(lam1, lam2, theta):
     """Iwasaki approximation (§1.5): finite, >= 0, vs min(2 pi G(xi1; xi2, lam1 lam2/(lam1 + lam2))/
     (lam1 + lam2), 4 pi) in float64 (sg.h caps it at 4 pi, the true integral's maximum, so lam -> 0
@@ -345,7 +286,7 @@ def test_sg_product_integral_iwasaki_hard(lam1, lam2, theta):
     a1, l1, a2, l2 = _product_inputs(lam1, lam2, theta)
     got = float(call(sgmath.sg_product_integral, a1, l1, a2, l2, approximate=True)[0])
     assert math.isfinite(got) and got >= 0, got
-    L1, L2 = float(l1[0]), float(l2[0])
+    L1, L2 = float(_clamped(l1)[0]), float(_clamped(l2)[0])
     d = O.unit(a1.astype(np.float64))[0] - O.unit(a2.astype(np.float64))[0]
     d2 = float(d @ d)
     s = L1 + L2
@@ -672,26 +613,23 @@ def test_far_from_the_origin(grid, methods, smith):
 
 
 # ---------------------------------------------------------------------------- lobe sharpness beyond the cap
-SHADE_HUGE = ("shade_points with a lobe sharpness lam_v >~ 1.8e19 (a valid VSGLSet: finite, >= 0): sg_product's |u|^2 "
-              "overflows, lam_in = inf, and the outputs are inf/nan: lam_v = 1e20 gives diffuse 0 (accurate) or nan "
-              "(sg_cosine) and glossy inf; lam_v = 3e38 gives nan everywhere (sg.h sg_incoming does not clamp lam_v to "
-              "2^41; VSGLSet does not reject it)")
-SHADE_2_45 = ("shade_points with lam_v = 2^45: lam_in ~ 2^45 > 7e12 sends Psi accurate into its t-overflow branch "
-              "(f = (1 + z)/2, see test_clamped_cosine_accurate_hard)")
 
 
 @pytest.mark.parametrize("methods, smith", METHOD_PARAMS)
 @pytest.mark.parametrize("lam", [pytest.param(2.0 ** 45, id="lam=2^45"),
-                                 pytest.param(1e20, id="lam=1e20", marks=[xfail(SHADE_HUGE)]),
-                                 pytest.param(3e38, id="lam=3e38", marks=[xfail(SHADE_HUGE)])])
+                                 pytest.param(1e20, id="lam=1e20"), pytest.param(3e38, id="lam=3e38")])
 def test_lobe_sharpness_beyond_the_cap_is_finite(lam, methods, smith):
-    """Sharpnesses above 2^41 are not clamped at shading (only lam_p is): the result must still be
-    finite and >= 0 (§7 #3)."""
+    """Lobe sharpnesses above 2^41 are clamped to it in sg_product (§1.9, §7 #3): the result is
+    finite, >= 0, and equal to that of a 2^41 lobe."""
     x, n, v = _receivers(np.array([0.0, 0.0, 0.0]))
     vs = _vsgl([0.2, 0.1, 1.0], 0.01, C.unit([-0.2, -0.1, -1.0]), lam, [1.0, 1.0, 1.0],
                spec=(C.unit([-0.2, -0.1, -1.0]), lam, [1.0, 1.0, 1.0]))
     d, s, _ = shade(vs, x, n, v, 0.3, methods, smith)
     assert np.all(np.isfinite(d)) and np.all(np.isfinite(s)) and np.all(d >= 0) and np.all(s >= 0), (d, s)
+    cap = _vsgl([0.2, 0.1, 1.0], 0.01, C.unit([-0.2, -0.1, -1.0]), LAM_MAX, [1.0, 1.0, 1.0],
+                spec=(C.unit([-0.2, -0.1, -1.0]), LAM_MAX, [1.0, 1.0, 1.0]))
+    dc, sc, _ = shade(cap, x, n, v, 0.3, methods, smith)
+    assert np.array_equal(d, dc) and np.array_equal(s, sc)
 
 
 # ---------------------------------------------------------------------------- device problems, exact inputs
@@ -742,15 +680,13 @@ def test_glossy_at_exact_normal_incidence(case, gm):
     assert np.all(np.abs(s - M["want_s"]) <= M["bound_s"]), (s, M["want_s"], M["bound_s"])
 
 
-UNDERFLOW = ("KNOWN 'underflow-chain' (§7 #18 not followed): sg_incoming exponentiates log_a before multiplying by "
-             "1/(2 pi sigma^2). A zero-variance VSGL 1e-12 from the receiver (sigma^2 floored at 1e-30, lam_p = 1e6) "
-             "whose lobe (lam_v = 55) faces away: log_a = -110, e^-110 = 1.7e-48 flushes to 0, so the diffuse result is "
-             "0 instead of kd e^-110 1e30/(2 pi) Psi(1, 1e6) c = 4.30e-25 (kd = 0.8; a normal float)")
 
 
-@pytest.mark.xfail(strict=True, reason=UNDERFLOW)
 def test_log_amplitude_chain_does_not_underflow():
-    """The result is a normal float32 (4.3e-25), so it must come out within the model bound, not 0."""
+    """§7 #18: a zero-variance VSGL 1e-12 from the receiver (sigma^2 floored at 1e-30, lam_p = 1e6)
+    whose lobe (lam_v = 55) faces away: log_a = -110, and e^-110 = 1.7e-48 alone flushes to 0, but
+    the diffuse result kd e^-110 1e30/(2 pi) Psi(1, 1e6) c = 4.30e-25 is a normal float32, so it
+    must come out within the model bound, not 0 (sg_incoming exponentiates once there)."""
     x = np.array([[0.0, 0.0, 0.0]])
     n = np.array([[0.0, 0.0, 1.0]])
     v = np.array([_dir(0.8, 0.3)])
@@ -760,34 +696,24 @@ def test_log_amplitude_chain_does_not_underflow():
     assert M["want_d"].min() > FLT_MIN
 
 
-OVERFLOW = ("KNOWN 'overflow': shade_points returns +inf where the radiance exceeds FLT_MAX instead of saturating: a "
-            "zero-variance VSGL at the receiver (sigma^2 floored at 1e-30, amp = 1/(2 pi 1e-30) = 1.59e29) with lobe "
-            "intensity 1e10 and kd = 0.8: diffuse = 0.8 1e10 Psi(1, 2.29) 1.59e29 ~ 7e38 > FLT_MAX -> inf (sg_shading.cl "
-            "accumulates without a cap; the glossy factor alone is capped at FLT_MAX)")
 
 
-@pytest.mark.xfail(strict=True, reason=OVERFLOW)
 def test_radiance_beyond_flt_max_is_not_inf():
-    """A radiance beyond FLT_MAX (valid inputs: finite intensity, zero variance) must not come out
-    as +inf (no NaN or Inf anywhere): FLT_MAX would be the saturated value."""
+    """A radiance beyond FLT_MAX (valid inputs: a zero-variance VSGL at the receiver, sigma^2
+    floored at 1e-30, amp = 1.59e29, lobe intensity 1e10: ~7e38) saturates at FLT_MAX instead of
+    coming out as +inf (sg_shading.cl caps its sums)."""
     x = np.array([[0.3, -0.2, 0.5]])
     n = np.array([[0.0, 0.0, 1.0]])
     v = np.array([_dir(0.8, 0.3)])
     vs = _vsgl([0.3, -0.2, 0.5], 0.0, [0.0, 0.0, -1.0], 2.292504, [1e10, 1e10, 1e10])
     d, s, _ = shade(vs, x, n, v, 0.5)
     assert np.all(np.isfinite(d)) and np.all(np.isfinite(s)), (d, s)
+    # kd = (0.8, 0.7, 0.6) (shade's default) times the saturated sum
+    np.testing.assert_allclose(d[0], f32([0.8, 0.7, 0.6]).astype(np.float64) * FLT_MAX, rtol=4 * EPS)
 
 
-HALF_VECTOR = ("sg_glossy_ndf: with the view exactly along the normal and the light axis exactly opposite it (a "
-               "VSGL straight behind the receiver, v + xi_in = 0), h = normalize(v + xi) is undefined and "
-               "r3_normalize_or falls back to the frame's +z, the NDF's peak, while every tilt of v gives h "
-               "perpendicular to n (the same D for all tilt directions at w_z = 1): x = (0.952287018, -0.869914234, "
-               "-0.255677015), n = v = (-0, -0, -1), roughness 0.086553365, VSGL mean (0.952287018, -0.869914234, "
-               "-0.254604816), var 5.5405224e-07, specular lobe axis (0, -1, 0), lam 0.49964613: glossy 4453.55 at "
-               "v = n vs 187.737 for a 1e-7 rad tilt (x24). A tangent (e1) as the fallback would give the limit")
 
 
-@pytest.mark.xfail(strict=True, reason=HALF_VECTOR)
 def test_glossy_is_continuous_where_the_half_vector_vanishes():
     """The device against itself: at v = n with the light from exactly -n the glossy value must equal
     its limit (v tilted by 1e-7 and 1e-6 rad, which agree with each other to 1e-6) within 1e-5."""

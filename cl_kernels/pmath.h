@@ -1,0 +1,161 @@
+/* Plain-arithmetic forms of the built-ins the hot loops call, and the pm_* names the kernels use.
+
+   The pip PoCL 3.0-rc2 runs several built-ins far below its FMA rate (PLATFORM_NOTES.md; measured
+   per built-in by `vsgl-cl bench kernels`), while x * a + b reaches the peak. Each kernel calls
+   pm_exp, pm_expm1, pm_erf, pm_erfc, pm_max, pm_min, pm_clamp and pm_select; the build option
+   -DVSGL_PLAIN_MATH=<mask> (device.Runtime: all bits on CPUs, none on GPUs; env VSGL_PLAIN_MATH)
+   maps each group to the plain form below or to the built-in:
+     PM_MINMAX (1): fmax fmin clamp select;   PM_EXP (2): exp;   PM_SPECIAL (4): expm1 erf erfc.
+   Accuracy (kernel_bench measures it against float64): exp ~1 ulp, expm1 ~2 ulp, erfc < 1.2e-7
+   relative plus 6e-8 x^2 from the rounding of x^2 in its exponent, erf < 2e-7 relative.
+   Differences from the built-ins, all outside the values the kernels pass:
+   - pm_max(a, b) = a > b ? a : b: a NaN `a` gives b, as fmax does, but a NaN `b` gives NaN, so
+     the possibly-NaN operand goes first;
+   - pm_exp flushes results below FLT_MIN (x < -87.34) to 0 instead of returning denormals. */
+#ifndef VSGL_PMATH_H
+#define VSGL_PMATH_H
+
+#ifndef VSGL_PLAIN_MATH
+#define VSGL_PLAIN_MATH 0
+#endif
+#define PM_MINMAX 1
+#define PM_EXP 2
+#define PM_SPECIAL 4
+
+#define PLAIN __attribute__((overloadable)) inline
+
+/* max / min / select by one compare and one blend. */
+#define PLAIN_MINMAX(T, M)                                                                          \
+    PLAIN T plain_max(T a, T b) { return a > b ? a : b; }                                          \
+    PLAIN T plain_min(T a, T b) { return a < b ? a : b; }                                          \
+    PLAIN T plain_clamp(T x, T lo, T hi) { return plain_min(plain_max(x, lo), hi); }               \
+    PLAIN T plain_select(T a, T b, M c) { return c ? b : a; }
+PLAIN_MINMAX(float, int)
+#if VW > 1
+PLAIN_MINMAX(real, rmask)
+PLAIN real plain_max(real a, float b) { return plain_max(a, (real)(b)); }
+PLAIN real plain_min(real a, float b) { return plain_min(a, (real)(b)); }
+PLAIN real plain_clamp(real x, float lo, float hi) { return plain_clamp(x, (real)(lo), (real)(hi)); }
+#endif
+
+#if VW == 1
+#define PM_AS_INTS(x) as_int(x)
+#define PM_AS_REALS(x) as_float(x)
+#else
+#define PM_AS_INTS(x) CAT(as_int, VW)(x)
+#define PM_AS_REALS(x) CAT(as_float, VW)(x)
+#endif
+
+/* exp: Cody-Waite reduction x = n ln2 + r (n by the 1.5 * 2^23 rounding trick, no rint()), the
+   Cephes expf polynomial on |r| <= ln2/2, 2^n as two exponent-bit factors (n up to 128). */
+#define PLAIN_EXP(T, I, ASI, ASR)                                                                   \
+    PLAIN T plain_exp(T x) {                                                                       \
+        T xc = plain_min(plain_max(x, -87.33654f), 88.72283f);                                     \
+        T t = xc * 1.44269504088896341f + 12582912.0f;                                             \
+        T n = t - 12582912.0f;                                                                     \
+        T r = xc - n * 0.693359375f;                                                               \
+        r = r - n * -2.12194440e-4f;                                                               \
+        T p = 1.9875691500e-4f;                                                                    \
+        p = p * r + 1.3981999507e-3f;                                                              \
+        p = p * r + 8.3334519073e-3f;                                                              \
+        p = p * r + 4.1665795894e-2f;                                                              \
+        p = p * r + 1.6666665459e-1f;                                                              \
+        p = p * r + 5.0000001201e-1f;                                                              \
+        p = p * (r * r) + r + 1.0f;                                                                \
+        I ni = ASI(t) - 0x4B400000;                                                                \
+        I h = ni >> 1;                                                                             \
+        T y = p * ASR((h + 127) << 23) * ASR((ni - h + 127) << 23);                                \
+        y = plain_select(y, (T)(0.0f), x < -87.33654f);                                            \
+        return plain_select(y, (T)(INFINITY), x > 88.72283f);                                      \
+    }
+PLAIN_EXP(float, int, as_int, as_float)
+#if VW > 1
+PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS)
+#endif
+
+/* expm1: Taylor series to x^9 on |x| < ln 2 (truncation < 1.1e-8 relative), exp(x) - 1 outside,
+   where |exp(x) - 1| >= 1/2 does not cancel. */
+#define PLAIN_EXPM1(T)                                                                              \
+    PLAIN T plain_expm1(T x) {                                                                     \
+        T p = x * (1.0f / 362880.0f) + (1.0f / 40320.0f);                                          \
+        p = p * x + (1.0f / 5040.0f);                                                              \
+        p = p * x + (1.0f / 720.0f);                                                               \
+        p = p * x + (1.0f / 120.0f);                                                               \
+        p = p * x + (1.0f / 24.0f);                                                                \
+        p = p * x + (1.0f / 6.0f);                                                                 \
+        p = p * x + 0.5f;                                                                          \
+        p = p * (x * x) + x;                                                                       \
+        return plain_select(plain_exp(x) - 1.0f, p, x > -0.693147f && x < 0.693147f);              \
+    }
+PLAIN_EXPM1(float)
+#if VW > 1
+PLAIN_EXPM1(real)
+#endif
+
+/* erfc: the Chebyshev fit of Numerical Recipes' erfcc (fractional error < 1.2e-7 for all x)
+   with t = 1/(1 + |x|/2); erfc(-x) = 2 - erfc(x). erf: the odd Taylor series to x^15 on
+   |x| < 1/2 (relative accuracy as erf -> 0), 1 - erfc(|x|) with the sign of x outside. */
+#define PLAIN_ERF(T)                                                                                \
+    PLAIN T plain_erfc(T x) {                                                                      \
+        T z = plain_select(x, -x, x < 0.0f);                                                       \
+        T t = 1.0f / (0.5f * z + 1.0f);                                                            \
+        T p = t * 0.17087277f - 0.82215223f;                                                       \
+        p = p * t + 1.48851587f;                                                                   \
+        p = p * t - 1.13520398f;                                                                   \
+        p = p * t + 0.27886807f;                                                                   \
+        p = p * t - 0.18628806f;                                                                   \
+        p = p * t + 0.09678418f;                                                                   \
+        p = p * t + 0.37409196f;                                                                   \
+        p = p * t + 1.00002368f;                                                                   \
+        p = p * t - 1.26551223f;                                                                   \
+        T r = t * plain_exp(p - z * z);                                                            \
+        return plain_select(r, 2.0f - r, x < 0.0f);                                                \
+    }                                                                                              \
+    PLAIN T plain_erf(T x) {                                                                       \
+        T s = x * x;                                                                               \
+        T p = s * -1.3227513e-5f + 1.0683761e-4f;                                                  \
+        p = p * s - 7.5757576e-4f;                                                                 \
+        p = p * s + 4.6296296e-3f;                                                                 \
+        p = p * s - 2.3809524e-2f;                                                                 \
+        p = p * s + 0.1f;                                                                          \
+        p = p * s - 0.33333333f;                                                                   \
+        p = p * s + 1.0f;                                                                          \
+        p = p * (x * 1.1283791671f);                                                               \
+        T z = plain_select(x, -x, x < 0.0f);                                                       \
+        T q = 1.0f - plain_erfc(z);                                                                \
+        q = plain_select(q, -q, x < 0.0f);                                                         \
+        return plain_select(q, p, z < 0.5f);                                                       \
+    }
+PLAIN_ERF(float)
+#if VW > 1
+PLAIN_ERF(real)
+#endif
+
+/* The names the kernels call. */
+#if VSGL_PLAIN_MATH & PM_MINMAX
+#define pm_max plain_max
+#define pm_min plain_min
+#define pm_clamp plain_clamp
+#define pm_select plain_select
+#else
+#define pm_max fmax
+#define pm_min fmin
+#define pm_clamp clamp
+#define pm_select select
+#endif
+#if VSGL_PLAIN_MATH & PM_EXP
+#define pm_exp plain_exp
+#else
+#define pm_exp exp
+#endif
+#if VSGL_PLAIN_MATH & PM_SPECIAL
+#define pm_expm1 plain_expm1
+#define pm_erf plain_erf
+#define pm_erfc plain_erfc
+#else
+#define pm_expm1 expm1
+#define pm_erf erf
+#define pm_erfc erfc
+#endif
+
+#endif
