@@ -81,9 +81,9 @@ inline real sg_product_integral_approx(real3 xi1, real lam1, real3 xi2, real lam
 /* Interpolation factor s(z, lam) of the hemispherical integral (Tokuyoshi 2022; §1.6). */
 inline real sg_hemi_factor(real z, real lam) {
     const float A = 0.6517328826907056f, B = 1.3418280033141288f, C = 7.2216687798956709f;
-    /* lam sqrt((lam/2 + A) / ((lam + B) lam + C)) with lam taken into the root: nothing
-       overflows up to FLT_MAX, and lam = 0 gives sqrt(0) sqrt(A / inf) = 0 */
-    real tau = sqrt(lam) * sqrt((0.5f * lam + A) / ((lam + B) + C / lam));
+    /* lam sqrt((lam/2 + A) / ((lam + B) lam + C)) with lam taken into the root, the quotient
+       (<= ~1/2) first: nothing overflows up to FLT_MAX, and lam = 0 gives sqrt(0 (A / inf)) = 0 */
+    real tau = sqrt(lam * ((0.5f * lam + A) / ((lam + B) + C / lam)));
     real s = pm_clamp(0.5f + 0.5f * pm_erf(tau * z) / pm_max(pm_erf(tau), FLT_MIN), 0.0f, 1.0f);
     return pm_select(s, 0.5f * (1.0f + z), tau < SG_TINY_T);
 }
@@ -101,22 +101,17 @@ inline real vmf_hemisphere_fraction(real z, real lam) {
     return (e - pm_expm1(-lam) * sg_hemi_factor(z, lam)) / (1.0f + e);
 }
 
-/* U(lam) = (1/2pi) int G cos over the hemisphere with the axis at the pole (§5.3c). */
-inline real sg_cosine_upper(real lam) {
-    real l = lam;
-    real taylor = 0.5f + l * (-1.0f / 6.0f + l * (1.0f / 24.0f + l * (-1.0f / 120.0f + l * (1.0f / 720.0f
-                  + l * (-1.0f / 5040.0f + l * (1.0f / 40320.0f + l * (-1.0f / 362880.0f)))))));
-    real exact = (1.0f - sg_expm1_over_x(-lam)) / pm_max(lam, FLT_MIN);
-    return pm_select(exact, taylor, lam <= SG_TAYLOR_SWITCH);
-}
-
-/* L(lam): the same with the axis at the antipode (§5.3c). */
-inline real sg_cosine_lower(real lam) {
-    real l = lam, e = pm_exp(-lam);
-    real taylor = e * (0.5f + l * (-1.0f / 3.0f + l * (1.0f / 8.0f + l * (-1.0f / 30.0f + l * (1.0f / 144.0f
-                  + l * (-1.0f / 840.0f + l * (1.0f / 5760.0f + l * (-1.0f / 45360.0f + l * (1.0f / 403200.0f)))))))));
-    real exact = e * (sg_expm1_over_x(-lam) - e) / pm_max(lam, FLT_MIN);
-    return pm_select(exact, taylor, lam <= SG_TAYLOR_SWITCH);
+/* U(lam) = (1/2pi) int G cos over the hemisphere with the axis at the pole, and L(lam), the same
+   with the axis at the antipode (§5.3c), sharing e^-lam, E(-lam) and 1/lam. */
+inline void sg_cosine_bounds(real lam, real *up, real *lo) {
+    real l = lam, e = pm_exp(-lam), E = sg_expm1_over_x(-lam), il = 1.0f / pm_max(lam, FLT_MIN);
+    real tu = 0.5f + l * (-1.0f / 6.0f + l * (1.0f / 24.0f + l * (-1.0f / 120.0f + l * (1.0f / 720.0f
+              + l * (-1.0f / 5040.0f + l * (1.0f / 40320.0f + l * (-1.0f / 362880.0f)))))));
+    real tl = e * (0.5f + l * (-1.0f / 3.0f + l * (1.0f / 8.0f + l * (-1.0f / 30.0f + l * (1.0f / 144.0f
+              + l * (-1.0f / 840.0f + l * (1.0f / 5760.0f + l * (-1.0f / 45360.0f + l * (1.0f / 403200.0f)))))))));
+    rmask taylor = lam <= SG_TAYLOR_SWITCH;
+    *up = pm_select((1.0f - E) * il, tu, taylor);
+    *lo = pm_select(e * (E - e) * il, tl, taylor);
 }
 
 /* Psi(z, lam) = (1/pi) int G(w; xi, lam) max(n.w, 0) dw with z = n.xi, the accurate form of
@@ -128,13 +123,14 @@ inline real sg_clamped_cosine_accurate(real z, real lam) {
     /* lam sqrt(((lam + A) lam + B) / 2 / (((lam + C) lam + D) lam + E)) divided through by lam^2,
        so nothing overflows up to FLT_MAX (the cubic did above ~7e12). Below lam = 1e-18, where
        E/lam^2 would overflow, t < 1e-4 and the t -> 0 branch is taken whatever l is. */
-    real l = pm_max(lam, 1e-18f);
-    real t = sqrt(l) * sqrt(0.5f * ((l + A) + B / l) / ((l + C) + (D + E / l) / l));
+    real l = pm_max(lam, 1e-18f), il = 1.0f / l;
+    real t = sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
     real tz2 = t * t * z * z;
     real f = 0.5f * (z * pm_erfc(-t * z) + pm_erfc(t))
              - pm_exp(-tz2) * pm_expm1(t * t * (z * z - 1.0f)) / (2.0f * sqrt(M_PI_F) * pm_max(t, FLT_MIN));
     f = pm_select(pm_clamp(f, 0.0f, 1.0f), 0.5f * (1.0f + z), t < SG_TINY_T);
-    real lo = sg_cosine_lower(lam), up = sg_cosine_upper(lam);
+    real up, lo;
+    sg_cosine_bounds(lam, &up, &lo);
     return 2.0f * (lo + (up - lo) * f);
 }
 
@@ -181,33 +177,50 @@ inline real vmf_sharpness_to_axis_length(real lam) {
 
 /* ---------------------------------------------------------------------------------------- */
 /* Incoming radiance of one VSGL lobe at x (§5.1): L_in(w) ~ c * amp * G(w; xi_in, lam_in), where
-   the lobe radiates c G(w; xi_v, lam_v) from a position Gaussian (mu, var).
-   Division-free lam_p xi_p = d (mu - x) / var; var >= max(d^2 / 2^41, SG_VARIANCE_MIN);
-   amp = exp(log_a) / (2 pi var), exponentiated once with the log of 1/(2 pi var) where e^log_a
-   alone would underflow (§7 #18). lam_v is clamped to 2^41 (in sg_product). */
+   the lobe radiates c G(w; xi_v, lam_v) from a position Gaussian (mu, var). The positional part
+   (sg_position: G(w; xi_p, lam_p) and 1/(2 pi var)) is shared by a VSGL's two lobes.
+   lam_p = d^2 / var with var >= max(d^2 / 2^41, SG_VARIANCE_MIN); amp = exp(log_a) / (2 pi var),
+   exponentiated once with the log of 1/(2 pi var) where e^log_a alone would underflow (§7 #18).
+   lam_v is clamped to 2^41 (in sg_product). */
+typedef struct { real3 xi_p; real lam_p; real scale; } sg_position;
 typedef struct { real3 axis; real lam; real amp; } sg_light;
 
-inline sg_light sg_incoming(float3 mu, float var, float3 xi_v, float lam_v, real3 x, real3 fallback) {
+inline sg_position sg_position_of(float3 mu, float var, real3 x) {
     real3 dv = r3_sub(r3s(mu), x);
     real d2 = r3_dot(dv, dv);
-    real dist = sqrt(d2);
     real v = pm_max(pm_max((real)var, d2 * SG_INV_LAMBDA_MAX), SG_VARIANCE_MIN);
     real inv_v = 1.0f / v;
-    real lam_p = pm_min(d2 * inv_v, SG_LAMBDA_MAX);
-    real3 xi_p = r3_mul(dv, 1.0f / pm_max(dist, FLT_MIN));
+    sg_position p;
+    p.lam_p = pm_min(d2 * inv_v, SG_LAMBDA_MAX);
+    p.xi_p = r3_mul(dv, rsqrt(pm_max(d2, FLT_MIN)));
+    p.scale = inv_v * (0.5f * M_1_PI_F);   /* <= 1e30 / (2 pi) */
+    return p;
+}
+
+inline sg_light sg_incoming_lobe(sg_position p, float3 xi_v, float lam_v, real3 fallback) {
     sg_light s;
     real log_a;
     /* product of G(w; -xi_v, lam_v) (the lobe seen from x) and G(w; xi_p, lam_p) */
-    sg_product(r3s(-xi_v), (real)lam_v, xi_p, lam_p, fallback, &s.axis, &s.lam, &log_a);
-    real scale = inv_v * (0.5f * M_1_PI_F);   /* <= 1e30 / (2 pi) */
-    s.amp = pm_exp(log_a) * scale;
+    sg_product(r3s(-xi_v), (real)lam_v, p.xi_p, p.lam_p, fallback, &s.axis, &s.lam, &log_a);
+    s.amp = pm_exp(log_a) * p.scale;
     rmask tiny = log_a < -80.0f;
-    if (RANY(tiny)) s.amp = pm_select(s.amp, pm_exp(log_a + log(scale)), tiny);
+    if (RANY(tiny)) s.amp = pm_select(s.amp, pm_exp(log_a + log(p.scale)), tiny);
     return s;
 }
 
-/* Shading frame of a receiver: e1 along the view's azimuth, e2 = n x e1; wz = n.v, wxy = |v_xy|. */
-typedef struct { real3 n, e1, e2, r; real wz, wxy; } sg_frame;
+inline sg_light sg_incoming(float3 mu, float var, float3 xi_v, float lam_v, real3 x, real3 fallback) {
+    return sg_incoming_lobe(sg_position_of(mu, var, x), xi_v, lam_v, fallback);
+}
+
+/* Shading frame of a receiver: e1 along the view's azimuth, e2 = n x e1; wz = n.v, wxy = |v_xy|;
+   and the glossy terms' per-pixel constants (sg_make_receiver), hoisted out of the light loop. */
+typedef struct {
+    real3 n, e1, e2, r;
+    real wz, wxy;
+    real a2, at2, lam_r; real3 r_lam;    /* NDF filtering: alpha^2, tan^2-roughness, reflected lobe */
+    real asg_a2, lx, ly, sv; real3 yy;   /* ASG: floored alpha^2, its two sharpnesses, Smith s_v */
+    rmask separable;
+} sg_frame;
 
 /* Any unit tangent of n (Duff et al. 2017), for views along the normal. */
 inline real3 sg_tangent(real3 n) {
@@ -238,28 +251,45 @@ inline sg_frame sg_make_frame(real3 n, real3 v) {
     return f;
 }
 
+/* The frame plus the per-pixel constants of sg_glossy_ndf and sg_glossy_asg (§5.4b, §5.4c). Each
+   glossy method reads its own fields; the compiler drops the others. */
+inline sg_frame sg_make_receiver(real3 n, real3 v, real alpha, rmask separable) {
+    sg_frame f = sg_make_frame(n, v);
+    f.separable = separable;
+    f.a2 = alpha * alpha;
+    f.at2 = f.a2 / pm_max(1.0f - f.a2, FLT_MIN);
+    f.lam_r = pm_min((1.0f - f.a2) / (2.0f * f.a2), SG_LAMBDA_MAX);
+    f.r_lam = r3_mul(f.r, f.lam_r);
+    /* alpha^2 >= 2^-41 keeps 1/alpha^2 within SG_LAMBDA_MAX, so k and the lobe use the same alpha */
+    f.asg_a2 = pm_max(f.a2, SG_INV_LAMBDA_MAX);
+    real lh = 1.0f / f.asg_a2 - 1.0f;
+    f.lx = pm_min(lh / (4.0f * f.wz * f.wz), SG_LAMBDA_MAX);   /* x = e2, across the incidence plane */
+    f.ly = 0.25f * lh;                                          /* y = z x e2, in the plane */
+    f.yy = r3_cross(f.r, f.e2);
+    f.sv = smith_s(f.asg_a2, f.wz);
+    return f;
+}
+
 /* Glossy lobe integral int G(w; xi, lam) f_s(w, v) max(n.w, 0) dw / (k_s) by NDF filtering
    (Tokuyoshi et al. 2024, §5.4c). Isotropic alpha: in the (e1, e2) frame Sigma is diagonal,
    s1 = at2 + 1/(2 lam), s2 = at2 + 1/(2 lam wz^2), and the filtered slope roughness is
    A_j = s_j/(1 + s_j), computed as 1/(1 + 1/s_j) so lam = 0 (s = inf) gives 1 (§5.4c steps 1-5). */
-inline real sg_glossy_ndf(sg_frame f, real alpha, real3 xi, real lam) {
-    real a2 = alpha * alpha;
-    real at2 = a2 / pm_max(1.0f - a2, FLT_MIN);
-    real inv_s1 = 2.0f * lam / (2.0f * at2 * lam + 1.0f);
+inline real sg_glossy_ndf(sg_frame f, real3 xi, real lam) {
+    real inv_s1 = 2.0f * lam / (2.0f * f.at2 * lam + 1.0f);
     real l2 = lam * f.wz * f.wz;
-    real inv_s2 = 2.0f * l2 / (2.0f * at2 * l2 + 1.0f);
-    real A1 = 1.0f / (1.0f + inv_s1), A2 = 1.0f / (1.0f + inv_s2);
+    real inv_s2 = 2.0f * l2 / (2.0f * f.at2 * l2 + 1.0f);
+    real k1 = 1.0f + inv_s1, k2 = 1.0f + inv_s2;   /* 1/A_j, in [1, 1 + 1/at2] */
     /* light axis and half vector in the frame (symmetric GGX: no h_z > 0 test, step 6) */
     real L1 = r3_dot(xi, f.e1), L2 = r3_dot(xi, f.e2), L3 = r3_dot(xi, f.n);
     /* h is undefined where xi = -v; the limit of every nearby view is a tangent h (x24 between
        the two at roughness 0.09, w_z = 1), so e1 is the fallback, not the NDF's peak +z */
     real3 h = r3_normalize_or(r3(f.wxy + L1, L2, f.wz + L3), r3(1.0f, 0.0f, 0.0f));
-    real q = h.x * h.x / A1 + h.y * h.y / A2 + h.z * h.z;
-    real D = 1.0f / (M_PI_F * sqrt(A1 * A2) * q * q);
-    real p = D / (4.0f * sqrt(A1 * f.wxy * f.wxy + f.wz * f.wz));
+    real q = h.x * h.x * k1 + h.y * h.y * k2 + h.z * h.z;   /* >= 1 (|h| = 1, k_j >= 1) */
+    /* D = 1 / (pi sqrt(A1 A2) q^2) and p = D / (4 sqrt(A1 wxy^2 + wz^2)), divided through:
+       p = k1 sqrt(k2) / (4 pi q^2 sqrt(wxy^2 + wz^2 k1)); 4 pi q^2 <= 4 pi (1 + 1/at2)^2 < FLT_MAX */
+    real p = k1 * sqrt(k2) * rsqrt(f.wxy * f.wxy + f.wz * f.wz * k1) / (4.0f * M_PI_F * q * q);
     /* horizon visibility of the reflected lobe (step 7; paper-2024 axis reflect(-v, n)) */
-    real lam_r = pm_min((1.0f - a2) / (2.0f * a2), SG_LAMBDA_MAX);
-    real3 qv = r3_add(r3_mul(f.r, lam_r), r3_mul(xi, lam));
+    real3 qv = r3_add(f.r_lam, r3_mul(xi, lam));
     real ql = sqrt(r3_dot(qv, qv));
     real vis = vmf_hemisphere_fraction(r3_dot(f.n, qv) / pm_max(ql, FLT_MIN), ql);
     return pm_min(sg_integral(lam) * p * vis, FLT_MAX);   /* step 8, without k_s C_in */
@@ -267,14 +297,10 @@ inline real sg_glossy_ndf(sg_frame f, real alpha, real3 xi, real lam) {
 
 /* The same by the anisotropic SG of Xu et al. 2013 (§5.4b, the 2015 paper's choice): the NDF
    as an ASG around the mirror direction, times the SG, with the ASG x SG product integral of
-   §1.8 and k(w*) for the Smith form of the receiver. alpha^2 >= 2^-41 keeps 1/alpha^2 within
-   SG_LAMBDA_MAX, so k and the lobe use the same alpha. */
-inline real sg_glossy_asg(sg_frame f, real alpha, rmask separable, real3 xi, real lam) {
-    real a2 = pm_max(alpha * alpha, SG_INV_LAMBDA_MAX);
-    real lh = 1.0f / a2 - 1.0f;
-    real lx = pm_min(lh / (4.0f * f.wz * f.wz), SG_LAMBDA_MAX);   /* x = e2, across the incidence plane */
-    real ly = 0.25f * lh;                                        /* y = z x e2, in the plane */
-    real3 zz = f.r, xx = f.e2, yy = r3_cross(zz, xx);
+   §1.8 and k(w*) for the Smith form of the receiver (the ASG's per-pixel constants: sg_make_receiver). */
+inline real sg_glossy_asg(sg_frame f, real3 xi, real lam) {
+    real a2 = f.asg_a2, lx = f.lx, ly = f.ly;
+    real3 zz = f.r, xx = f.e2, yy = f.yy;
     real nu = 0.5f * lam;
     real lx2 = lx * nu / pm_max(lx + nu, FLT_MIN), ly2 = ly * nu / pm_max(ly + nu, FLT_MIN);
     real xz = r3_dot(xi, zz), xx_ = r3_dot(xi, xx), xy = r3_dot(xi, yy);
@@ -286,8 +312,8 @@ inline real sg_glossy_asg(sg_frame f, real alpha, rmask separable, real3 xi, rea
        correlated oz / (2 pi a2 (s_v oz + s_w wz)), separable oz / (pi a2 (wz + s_v)(oz + s_w)) */
     real3 ws = r3_normalize_or(r3_add(r3_mul(zz, 2.0f * sqrt(lx * ly)), r3_mul(xi, lam)), zz);
     real oz = pm_max(r3_dot(f.n, ws), 0.0f);
-    real sv = smith_s(a2, f.wz), sw = smith_s(a2, oz);
-    real den = pm_select(2.0f * (sv * oz + sw * f.wz), (f.wz + sv) * (oz + sw), separable);
+    real sv = f.sv, sw = smith_s(a2, oz);
+    real den = pm_select(2.0f * (sv * oz + sw * f.wz), (f.wz + sv) * (oz + sw), f.separable);
     real k = oz / pm_max(M_PI_F * a2 * den, FLT_MIN);
     return pm_min(k * integral, FLT_MAX);
 }

@@ -18,10 +18,10 @@
 #define VSGL_STRIDE 5
 
 /* One lobe's contribution per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3),
-   glossy += amp L_s/C_in (x k_s later, §5.4). */
-inline void shade_lobe(float3 mu, float var, float4 lobe, float3 c, real3 x, sg_frame f,
-                       real alpha, rmask separable, real3 *sum_d, real3 *sum_s) {
-    sg_light L = sg_incoming(mu, var, lobe.xyz, lobe.w, x, f.n);
+   glossy += amp L_s/C_in (x k_s later, §5.4). `pos`: the VSGL's positional part, shared by its
+   two lobes. */
+inline void shade_lobe(sg_position pos, float4 lobe, float3 c, sg_frame f, real3 *sum_d, real3 *sum_s) {
+    sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
 #if DIFFUSE_METHOD == 0
     real td = L.amp * sg_clamped_cosine_accurate(r3_dot(f.n, L.axis), L.lam);
 #else
@@ -30,9 +30,9 @@ inline void shade_lobe(float3 mu, float var, float4 lobe, float3 c, real3 x, sg_
     *sum_d = r3_add(*sum_d, r3(td * c.x, td * c.y, td * c.z));
 #if HAVE_GLOSSY_RECEIVERS
 #if GLOSSY_METHOD == 0
-    real ts = L.amp * sg_glossy_ndf(f, alpha, L.axis, L.lam);
+    real ts = L.amp * sg_glossy_ndf(f, L.axis, L.lam);
 #else
-    real ts = L.amp * sg_glossy_asg(f, alpha, separable, L.axis, L.lam);
+    real ts = L.amp * sg_glossy_asg(f, L.axis, L.lam);
 #endif
     ts = pm_min(ts, FLT_MAX);   /* finite, so ts * 0 (a colour channel) is 0, not NaN */
     *sum_s = r3_add(*sum_s, r3(ts * c.x, ts * c.y, ts * c.z));
@@ -47,18 +47,19 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
     if (i * VW >= npix) return;
     real_material m = load_materials(materials, material, i);
     real3 x = r3_load(i, npix, position);
-    sg_frame f = sg_make_frame(r3_load(i, npix, normal), r3_load(i, npix, view));
+    sg_frame f = sg_make_receiver(r3_load(i, npix, normal), r3_load(i, npix, view), m.alpha, m.separable);
     real3 sum_d = r3(0.0f, 0.0f, 0.0f), sum_s = sum_d;
     for (int k = 0; k < nvsgl; ++k) {
         __global const float4 *v = vsgl + VSGL_STRIDE * k;
         float4 g = v[0];
+        sg_position pos = sg_position_of(g.xyz, g.w, x);
 #if HAVE_DIFFUSE_LOBES
         float3 cd = v[2].xyz;
-        if (cd.x + cd.y + cd.z > 0.0f) shade_lobe(g.xyz, g.w, v[1], cd, x, f, m.alpha, m.separable, &sum_d, &sum_s);
+        if (cd.x + cd.y + cd.z > 0.0f) shade_lobe(pos, v[1], cd, f, &sum_d, &sum_s);
 #endif
 #if HAVE_SPECULAR_LOBES
         float3 cs = v[4].xyz;
-        if (cs.x + cs.y + cs.z > 0.0f) shade_lobe(g.xyz, g.w, v[3], cs, x, f, m.alpha, m.separable, &sum_d, &sum_s);
+        if (cs.x + cs.y + cs.z > 0.0f) shade_lobe(pos, v[3], cs, f, &sum_d, &sum_s);
 #endif
     }
     /* Radiance beyond FLT_MAX saturates there (sums of non-negative terms reach +inf at worst,

@@ -20,11 +20,13 @@ from vsgl_cl import VSGLSet, cli, kernel_bench as kb, sgmath
 #   sg_product  2 fmin (the 2^41 clamps); u: 2 r3_mul + r3_add 9; sqrt(dot) 6; r3_sub 3;
 #               normalize 13; -l1 * l2 * dot / fmax(lm + l1 + l2, FLT_MIN): neg, 2 mul, dot 5, /,
 #               fmax, 2 add = 12                                                            = 45
-#   sg_incoming r3_sub 3, dot 5, sqrt 1, 2 fmax + mul 3, 1/v 1, fmin(mul) 2,
-#               r3_mul(1/fmax) 5, -xi_v 1 + sg_product 45, scale = inv_v * const 1,
-#               exp * scale 2; the rare `if (RANY(tiny))` rescue (§7 #18) is not counted     = 69
+#   sg_position_of  r3_sub 3, dot 5, 2 fmax + mul 3, 1/v 1, fmin(mul) 2, r3_mul(rsqrt(fmax)) 5,
+#               scale = inv_v * const 1                                                     = 20
+#   sg_incoming_lobe  -xi_v 1 + sg_product 45 + exp * scale 2; the rare `if (RANY(tiny))`
+#               rescue (§7 #18) is not counted                                              = 48
+#   sg_incoming = sg_position_of + sg_incoming_lobe                                         = 68
 HAND = {"r3_dot": 5, "r3_cross": 9, "r3_normalize_or": 13, "sg_expm1_over_x": 3, "sg_integral": 6,
-        "sg_product": 45, "sg_incoming": 69}
+        "sg_product": 45, "sg_position_of": 20, "sg_incoming_lobe": 48, "sg_incoming": 68}
 
 
 @pytest.fixture(scope="module")
@@ -38,13 +40,14 @@ def test_op_counts_match_hand_counts(counts, fn):
 
 
 def test_op_count_per_pair_is_two_lobes_plus_lobe_tests(counts):
-    # the loop body: two lobe tests `c.x + c.y + c.z > 0` (2 adds each) and two shade_lobe calls
-    assert kb.flops(counts["per_pair"]) == 2 * kb.flops(counts["per_lobe"]) + 4
-    assert counts["per_pair"]["cmp"] == 2 * counts["per_lobe"]["cmp"] + 2
-    # shade_lobe = sg_incoming + Psi(dot(n, axis) 5) + glossy term + 2 x (amp * 1 + (t * c) 3 + r3_add 3)
-    # + the fmin capping the glossy term at FLT_MAX
+    # the loop body: the VSGL's positional part (once), two lobe tests `c.x + c.y + c.z > 0`
+    # (2 adds each) and two shade_lobe calls
     f = {k: kb.flops(v) for k, v in counts["functions"].items()}
-    assert f["shade_lobe"] == f["sg_incoming"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"] + 2 * 7 + 1
+    assert kb.flops(counts["per_pair"]) == f["sg_position_of"] + 2 * kb.flops(counts["per_lobe"]) + 4
+    assert counts["per_pair"]["cmp"] == 2 * counts["per_lobe"]["cmp"] + 2
+    # shade_lobe = sg_incoming_lobe + Psi(dot(n, axis) 5) + glossy term
+    #              + 2 x (amp * 1 + (t * c) 3 + r3_add 3) + the fmin capping the glossy term at FLT_MAX
+    assert f["shade_lobe"] == f["sg_incoming_lobe"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"] + 2 * 7 + 1
 
 
 def test_op_counter_folds_constants_and_skips_integer_arithmetic():

@@ -486,8 +486,9 @@ def shading_op_counts(defines: dict | None = None) -> dict:
     # implementation's, so both builds of the same source do the same number of flops.
     text = re.sub(r"\bpm_(\w+)\s*\(", lambda m: PM_BUILTIN[m.group(1)] + "(", text)
     oc = OpCounter(text, macros)
-    fns = ["r3_dot", "r3_cross", "r3_normalize_or", "sg_expm1_over_x", "sg_integral", "sg_product", "sg_incoming",
-           "sg_hemi_factor", "vmf_hemisphere_fraction", "sg_cosine_upper", "sg_cosine_lower",
+    fns = ["r3_dot", "r3_cross", "r3_normalize_or", "sg_expm1_over_x", "sg_integral", "sg_product", "sg_incoming", "sg_position_of",
+           "sg_incoming_lobe",
+           "sg_hemi_factor", "vmf_hemisphere_fraction", "sg_cosine_bounds",
            "sg_clamped_cosine_accurate" if d["DIFFUSE_METHOD"] == 0 else "sg_clamped_cosine_cheap"]
     if d["HAVE_GLOSSY_RECEIVERS"]:
         fns.append("sg_glossy_ndf" if d["GLOSSY_METHOD"] == 0 else "sg_glossy_asg")
