@@ -595,3 +595,25 @@ def test_reference_matches_the_mirror_oracle(renders, mirror_oracle):
     if got < 0.3 * o:
         pytest.xfail(f"{REFERENCE_NO_CAUSTIC}; here {got / o:.3f}")
     assert abs(got - o) <= 4 * se + 0.005 * o, (got / o, se / o)
+
+
+# --------------------------------------------------------------------------- fast_math (issue 5 item 4)
+FAST_MATH_ALPHA_ONE = (
+    "fast_math + ndf_filtering at roughness exactly 1: every glossy pixel is 1.7014117e+38 (2^127; exact 0.0802 max). "
+    "sg.h sg_make_receiver sets at2 = a2 / max(1 - a2, FLT_MIN) = 2^126 at alpha = 1, and sg_glossy_ndf's "
+    "2 at2 lam + 1 overflows to +inf for lam > 0.5, which the exact build turns into inv_s1 = 0 as meant; "
+    "-cl-fast-relaxed-math implies -cl-finite-math-only, so the compiler may assume no inf. Roughness 0.9999 "
+    "agrees to 3e-7 (measured), asg is unaffected (bench/results/fast_math.md)")
+
+
+@pytest.mark.parametrize("glossy", [pytest.param("ndf_filtering", marks=pytest.mark.xfail(strict=True, reason=FAST_MATH_ALPHA_ONE)),
+                                    "asg"])
+def test_fast_math_at_roughness_one(glossy):
+    """The one degenerate case -cl-fast-relaxed-math breaks (bench/fast_math_cases.py measures every
+    case): rough1, method vsgl, the image with fast_math against the one without, within 1e-3 of
+    the peak (the unbroken rows of the benchmark differ by <= 2e-5)."""
+    d = rough1()
+    with vsgl_cl.Renderer(d, rsm_resolution=16) as r0, vsgl_cl.Renderer(d, rsm_resolution=16, fast_math=True) as r1:
+        a, b = (r.render("vsgl", glossy_method=glossy).aovs["indirect_glossy"] for r in (r0, r1))
+    assert np.all(np.isfinite(b))
+    assert np.abs(b.astype(np.float64) - a).max() <= 1e-3 * float(a.max()), (float(a.max()), float(b.max()))
