@@ -31,7 +31,9 @@ mirror oracle) is held to a per-scene band measured over the vsgl variants here 
 per face or light, and the rest), widened by 20 %. That band catches a lost factor (NaN -> 0, pi, a
 missing lobe), not the approximation's known error, which the comments beside each band explain.
 
-Runtime: ~20 s on the 2-core CI machine (PoCL kernel cache warm), 470 test items.
+Runtime (pytest --durations, PoCL kernel cache warm, 469 items): ~30 s on the 2-core machine with
+Debian's PoCL 3.1 (the default device), ~60 s with the pip PoCL 3.0-rc2; vpl_visibility's Embree rays are
+half of it (grazing: 28672 VPLs x 576 pixels, twice).
 """
 from __future__ import annotations
 
@@ -611,7 +613,7 @@ FAST_MATH_ALPHA_ONE = (
 def test_fast_math_at_roughness_one(glossy):
     """The one degenerate case -cl-fast-relaxed-math breaks (bench/fast_math_cases.py measures every
     case): rough1, method vsgl, the image with fast_math against the one without, within 1e-3 of
-    the peak (the unbroken rows of the benchmark differ by <= 2e-5)."""
+    the peak (the unbroken rows of the benchmark differ by <= 1.1e-4: mirror_floor)."""
     d = rough1()
     with vsgl_cl.Renderer(d, rsm_resolution=16) as r0, vsgl_cl.Renderer(d, rsm_resolution=16, fast_math=True) as r1:
         a, b = (r.render("vsgl", glossy_method=glossy).aovs["indirect_glossy"] for r in (r0, r1))
