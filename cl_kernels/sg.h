@@ -257,7 +257,9 @@ inline sg_frame sg_make_receiver(real3 n, real3 v, real alpha, rmask separable) 
     sg_frame f = sg_make_frame(n, v);
     f.separable = separable;
     f.a2 = alpha * alpha;
-    f.at2 = f.a2 / pm_max(1.0f - f.a2, FLT_MIN);
+    /* <= 2^41: at alpha = 1 (at2 = inf) the filter is already exact in float32 (k_j = 1 + ~1e-12
+       rounds to 1), and no finite-math build (fast_math) meets 1/FLT_MIN-sized intermediates */
+    f.at2 = f.a2 / pm_max(1.0f - f.a2, SG_INV_LAMBDA_MAX);
     f.lam_r = pm_min((1.0f - f.a2) / (2.0f * f.a2), SG_LAMBDA_MAX);
     f.r_lam = r3_mul(f.r, f.lam_r);
     /* alpha^2 >= 2^-41 keeps 1/alpha^2 within SG_LAMBDA_MAX, so k and the lobe use the same alpha */
