@@ -605,22 +605,17 @@ def test_reference_matches_the_mirror_oracle(renders, mirror_oracle):
 
 
 # --------------------------------------------------------------------------- fast_math (issue 5 item 4)
-FAST_MATH_ALPHA_ONE = (
-    "fast_math + ndf_filtering at roughness exactly 1: every glossy pixel is 1.7014117e+38 (2^127; exact 0.0802 max). "
-    "sg.h sg_make_receiver sets at2 = a2 / max(1 - a2, FLT_MIN) = 2^126 at alpha = 1, and sg_glossy_ndf's "
-    "2 at2 lam + 1 overflows to +inf for lam > 0.5, which the exact build turns into inv_s1 = 0 as meant; "
-    "-cl-fast-relaxed-math implies -cl-finite-math-only, so the compiler may assume no inf. Roughness 0.9999 "
-    "agrees to 3e-7 (measured), asg is unaffected (bench/results/fast_math.md)")
-
-
-@pytest.mark.parametrize("glossy", [pytest.param("ndf_filtering", marks=pytest.mark.xfail(strict=True, reason=FAST_MATH_ALPHA_ONE)),
-                                    "asg"])
+@pytest.mark.parametrize("glossy", GLOSSY_METHODS)
 def test_fast_math_at_roughness_one(glossy):
-    """The one degenerate case -cl-fast-relaxed-math breaks (bench/fast_math_cases.py measures every
-    case): rough1, method vsgl, the image with fast_math against the one without, within 1e-3 of
-    the peak (the unbroken rows of the benchmark differ by <= 1.1e-4: mirror_floor)."""
+    """The one degenerate case -cl-fast-relaxed-math broke (bench/fast_math_cases.py measures every
+    case): rough1, method vsgl. Up to commit a8d239d ndf_filtering gave 1.7014117e+38 (2^127) on every
+    glossy pixel with fast_math (exact max 0.0802): sg_make_receiver set at2 = a2 / max(1 - a2, FLT_MIN)
+    = 2^126 at alpha = 1, sg_glossy_ndf's 2 at2 lam + 1 overflowed to +inf, which the exact build turns
+    into the intended 0 but -cl-finite-math-only need not; 0c2fd27 caps at2 at 2^41. The image with
+    fast_math must equal the one without within 1e-3 of the peak (the unbroken rows of the benchmark
+    differ by <= 1.1e-4: mirror_floor)."""
     d = rough1()
     with vsgl_cl.Renderer(d, rsm_resolution=16) as r0, vsgl_cl.Renderer(d, rsm_resolution=16, fast_math=True) as r1:
         a, b = (r.render("vsgl", glossy_method=glossy).aovs["indirect_glossy"] for r in (r0, r1))
-    assert np.all(np.isfinite(b))
+    assert a.max() > 0 and np.all(np.isfinite(b))
     assert np.abs(b.astype(np.float64) - a).max() <= 1e-3 * float(a.max()), (float(a.max()), float(b.max()))
