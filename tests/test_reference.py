@@ -370,3 +370,163 @@ def test_bad_arguments(kw, field, cornell):
     r, gb = cornell
     with pytest.raises(ValueError, match=field):
         reference.render_reference(r, r.scene, gb, **kw)
+
+
+# --------------------------------------------------------------------------- 5. strategies C, A, L and their combination
+WALL_LIGHTS = {"point": {"type": "point", "position": [0.2, 0.8, 0.5], "intensity": [2, 2, 2]},
+               "directional": {"type": "directional", "direction": [0.2, -1, -0.6], "irradiance": [2, 2, 2]}}
+
+
+def _glossy_floor_and_wall(roughness, light="point"):
+    """A glossy floor (k_d = 0) meeting a diffuse wall; the 8 x 8 camera sees both, with the
+    floor-wall edge crossing pixels (tilted up vector), so some pixels are partly covered by
+    their centre's surface (the light strategy's coverage)."""
+    q = lambda o, e1, e2, m: _quad(o, e1, e2, m)
+    return {"format": 1,
+            "camera": {"position": [0.05, 0.6, 2.0], "look_at": [0, 0.02, -1], "up": [0.15, 1, 0],
+                       "fov_y_deg": 25, "resolution": [8, 8]},
+            "materials": {"floor": {"diffuse": [0, 0, 0], "specular": [0.7, 0.6, 0.5], "roughness": roughness},
+                          "wall": {"diffuse": [0.8, 0.8, 0.8]}},
+            "lights": [WALL_LIGHTS[light]],
+            "objects": [q([-3, 0, -1], [0, 0, 4], [6, 0, 0], "floor"), q([-3, 0, -1], [6, 0, 0], [0, 3, 0], "wall")]}
+
+
+@pytest.mark.parametrize("light", ["point", "directional"])
+def test_strategies_agree_on_a_glossy_floor(light):
+    """Roughness 0.45 (alpha 0.2 <= LIGHT_TRACED_ALPHA_MAX): the glossy floor's reflection of the
+    light onto the wall is reached by all three strategies. The camera strategy alone (the former
+    estimator), light tracing alone for the traced lobe, and the MIS combination of camera,
+    lit-point and light-tracing samples must give the same image within their reported standard
+    errors, pixels on the floor-wall edge included, and the combination must be the least noisy.
+    (The spot light's emission sampling is exercised by the mirror-plate caustic below.)"""
+    assert 0.45 ** 2 <= reference.LIGHT_TRACED_ALPHA_MAX
+    r, gb, *_ = _setup(_glossy_floor_and_wall(0.45, light))
+    assert set(np.unique(gb.material)) == {0, 1}
+    out = {s: _render(r, gb, 2048, seed=2, strategy=s) for s in ("camera", "light", "mis")}
+    tot = {s: (d + g)[:, 0] for s, (d, g, e) in out.items()}
+    err = {s: e[:, 0] for s, (d, g, e) in out.items()}
+    for a, b in (("light", "camera"), ("mis", "camera"), ("mis", "light")):
+        z = (tot[a] - tot[b]) / np.sqrt(err[a] ** 2 + err[b] ** 2)
+        assert np.sqrt(np.mean(z ** 2)) < 1.5 and np.abs(z).max() < 4.5, (a, b, z)
+        sem = np.sqrt(np.sum(err[a] ** 2 + err[b] ** 2)) / len(z)
+        assert abs(tot[a].mean() - tot[b].mean()) < 4 * sem, (a, b)
+    rms = {s: np.sqrt(np.mean(e ** 2)) for s, e in err.items()}
+    assert rms["mis"] < min(rms["camera"], rms["light"]), rms
+
+
+PLATE_H, LIGHT_3, I_3 = 1.0, np.array([0.0, 0.2, 0.0]), 1.5
+KS_3, RHO_3 = np.array([0.9, 0.8, 0.7]), np.array([0.7, 0.6, 0.5])
+
+
+def _mirror_plate(roughness):
+    """A 0.4 x 0.4 plate at height 1 (k_d = 0), its underside lit by a spot light 0.8 below it
+    (cutoff 20 degrees: the whole plate), above a diffuse floor; the 4 x 4 camera looks at the
+    middle of the plate's caustic on the floor, away from its edges. One-bounce light at the floor
+    arrives only by light -> plate -> floor."""
+    return {"format": 1,
+            "camera": {"position": [0.1, 0.6, 0.9], "look_at": [0.1, 0.0, 0.05], "fov_y_deg": 16, "resolution": [4, 4]},
+            "materials": {"floor": {"diffuse": RHO_3.tolist()},
+                          "plate": {"diffuse": [0, 0, 0], "specular": KS_3.tolist(), "roughness": roughness}},
+            "lights": [{"type": "spot", "position": LIGHT_3.tolist(), "look_at": [0, 1, 0], "intensity": [I_3] * 3,
+                        "cutoff_deg": 20, "beam_deg": 20}],
+            "objects": [_quad([-2, 0, -2], [0, 0, 4], [4, 0, 0], "floor"),
+                        _quad([-0.2, PLATE_H, -0.2], [0.4, 0, 0], [0, 0, 0.4], "plate")]}
+
+
+def _image_light_radiance(x):
+    """A planar mirror's caustic is lit by the light's mirror image l': L = rho/pi k_s I cos / |x - l'|^2
+    on the floor where the segment x -> l' crosses the plate (checked by the caller)."""
+    img = LIGHT_3 * np.array([1, -1, 1]) + np.array([0, 2 * PLATE_H, 0])
+    d = img - x
+    r = np.linalg.norm(d, axis=1)
+    return (RHO_3 / np.pi * KS_3 * I_3)[None] * (d[:, 1] / r ** 3)[:, None]
+
+
+def _glossy_plate_radiance(x, roughness, nodes):
+    """The same through a GGX plate (float64 oracle BRDF), by Gauss-Legendre over the plate in
+    coordinates u = y* + w tan(t) around the specular point y* (w: the lobe's width on the plate),
+    which makes GGX's narrow peak and its tails smooth in t."""
+    img = LIGHT_3 * np.array([1, -1, 1]) + np.array([0, 2 * PLATE_H, 0])
+    g, gw = np.polynomial.legendre.leggauss(nodes)
+    w = 2.0 * roughness ** 2
+    out = []
+    for xi in x:
+        ys = xi + (img - xi) * (PLATE_H / img[1])
+        axes = []
+        for c in (0, 2):
+            lo, hi = np.arctan((-0.2 - ys[c]) / w), np.arctan((0.2 - ys[c]) / w)
+            t = 0.5 * (hi + lo) + 0.5 * (hi - lo) * g
+            axes.append((ys[c] + w * np.tan(t), 0.5 * (hi - lo) * gw * w / np.cos(t) ** 2))
+        (u, wu), (v, wv) = axes
+        U, V = np.meshgrid(u, v, indexing="ij")
+        Y = np.stack([U.ravel(), np.full(U.size, PLATE_H), V.ravel()], 1)
+        W = np.outer(wu, wv).ravel()
+        wl = LIGHT_3 - Y
+        rl = np.linalg.norm(wl, axis=1)
+        wl /= rl[:, None]
+        wo = xi - Y
+        r = np.linalg.norm(wo, axis=1)
+        wo /= r[:, None]
+        n = np.tile([0.0, -1.0, 0.0], (len(Y), 1))
+        f = ggx_brdf(n, wl, wo, 0.0, KS_3, roughness)
+        geom = wl[:, 1] * (-1) * (-wo[:, 1]) * (-wo[:, 1]) / (rl ** 2 * r ** 2)   # cos_l cos_y cos_x
+        out.append(np.sum((W * geom * I_3)[:, None] * f, 0))
+    return RHO_3 / np.pi * np.array(out)
+
+
+def _footprint_points(r, k):
+    """World points (16 * k * k, 3) where k x k sub-pixel camera rays hit the floor (y = 0)."""
+    cam = r.scene.camera
+    th = np.tan(np.radians(cam.fov_y_deg) / 2)
+    tw = th * cam.width / cam.height
+    s = (np.arange(k) + 0.5) / k
+    pts = []
+    for row in range(cam.height):
+        for col in range(cam.width):
+            X, Yy = np.meshgrid((col + s) / cam.width * 2 - 1, 1 - (row + s) / cam.height * 2)
+            d = cam.forward + (X.ravel() * tw)[:, None] * cam.right + (Yy.ravel() * th)[:, None] * cam.up
+            pts.append(cam.position + d * (-cam.position[1] / d[:, 1])[:, None])
+    return np.concatenate(pts)
+
+
+@pytest.mark.parametrize("roughness", [0.0, 0.1])
+def test_mirror_plate_caustic_converges(roughness):
+    """A small mirror lit by a spot light throws the light's mirror image onto a diffuse floor:
+    a caustic the camera strategy alone cannot find (roughness 0: never; 0.1: rarely, with a huge
+    standard error), which light tracing reaches through the plate's VNDF. The reference must
+    converge to the closed form (roughness 0: the image light) or a float64 quadrature of the GGX
+    lobe (0.1): within 4 reported standard errors (<= 2.5%) per pixel and 1% for the image."""
+    r, gb, x, n, v = _setup(_mirror_plate(roughness))
+    assert np.all(gb.material == 0), "every pixel must see the floor"
+    # Inside the caustic, more than the lobe's blur away from its edge (the plate's image).
+    img = LIGHT_3 * np.array([1, -1, 1]) + np.array([0, 2 * PLATE_H, 0])
+    on_plate = x + (img - x) * (PLATE_H / img[1])
+    assert np.all(np.abs(on_plate[:, [0, 2]]) < 0.2 - 0.03)
+    # The light strategy estimates the average over each pixel's footprint on the floor: with the
+    # image light, it differs from the pixel-centre value by < 0.3% here (a smooth caustic).
+    foot = _image_light_radiance(_footprint_points(r, 8)).reshape(16, 64, 3).mean(1)
+    centre = _image_light_radiance(x)
+    np.testing.assert_allclose(foot, centre, rtol=3e-3)
+    if roughness == 0.0:
+        want = foot
+    else:
+        want = _glossy_plate_radiance(x, roughness, 160)
+        np.testing.assert_allclose(_glossy_plate_radiance(x, roughness, 120), want, rtol=2e-4)
+        # The blurred image keeps ~all of the energy (G2/G1 ~ 1 at alpha = 0.01).
+        np.testing.assert_allclose(want, centre, rtol=0.02)
+    spp, paths = 64, 8192
+    dif, glo, err = _render(r, gb, spp, seed=5, light_paths=paths)
+    assert np.all(glo == 0)
+    ratio = dif / want
+    assert np.all(np.abs(ratio - 1) < 4 * err / want), (ratio, err / want)
+    assert np.all(np.abs(ratio - 1) < 0.05), ratio
+    assert np.all(err / want < 0.025), err / want
+    assert abs(dif.sum() / want.sum() - 1) < 0.01, dif.sum() / want.sum()
+    # The camera strategy alone (the former estimator) at the same samples per pixel.
+    dc, _, ec = _render(r, gb, spp, seed=5, strategy="camera")
+    if roughness == 0.0:
+        assert np.all(dc < 1e-6 * want)   # only the GGX tails of a delta lobe are ever seen from the camera
+    else:   # rare, huge samples: most pixels have seen none yet; the error is tens of times larger
+        rms = lambda a: np.sqrt(np.mean((a / want - 1) ** 2))
+        assert rms(dc) > 10 * rms(dif), (rms(dc), rms(dif))
+        assert np.sqrt(np.mean(ec ** 2)) > 2 * np.sqrt(np.mean(err ** 2))

@@ -1,26 +1,79 @@
 """The unbiased one-bounce path-traced reference (EVALUATION.md "Ground truth", VSGL_MATH.md §8).
 
-For every camera hit x (shading normal n, view v) and every sample:
-1. draw an incident direction wi from a one-sample mixture of cosine-weighted hemisphere sampling
-   (probability p = lum(rho_d) / (lum(rho_d) + lum(k_s)), lum = mean of RGB) and GGX
-   visible-normal sampling of the half vector h around n for v (Dupuy & Benyoub 2023), wi = the
-   reflection of v about h;
-2. reject wi below the geometric or the shading horizon at x (the sample then contributes 0);
-3. trace the bounce ray with Embree (origin offset by Tracer.epsilon along the geometric normal)
-   to the second vertex y, and evaluate the direct light leaving y toward x, L(y -> x), with
-   shadow rays (raycast.light_visibility) and the device's own direct kernel (cl_kernels/direct.cl);
-4. add f(x; wi, v) (n.wi) / pdf_mix(wi) * L(y -> x), split into the rho_d/pi part
-   (indirect_diffuse) and the k_s * GGX part (indirect_glossy).
+It estimates, for every camera hit x of the G-buffer (the pixel-centre ray's hit; shading normal
+n, view v), the one-bounce indirect radiance L(x -> v) = int f(x; wi, v) (n.wi) L_d(y -> x) dwi,
+where y is the surface seen from x along wi and L_d(y -> x) is y's direct light (point, spot and
+directional lights, with shadow rays). Paths are x <- y <- light; three sampling strategies
+generate them and are combined by multiple importance sampling.
 
-The estimator is the one-sample mixture ("balance heuristic with one sample") estimator, whose
-weight f cos / (p pdf_c + (1 - p) pdf_v) is the same whichever strategy drew wi, so it is
-unbiased for every p in [0, 1] (Veach's thesis, 1997, ch. 9: the one-sample model).
+C, camera (the former estimator, alone before). From x draw wi by a one-sample mixture of
+  cosine-weighted hemisphere sampling (probability p = lum(rho_d) / (lum(rho_d) + lum(k_s)),
+  lum = mean of RGB) and GGX visible-normal sampling of the half vector h around n for v (Dupuy &
+  Benyoub 2023), wi = the reflection of v about h; reject wi below the geometric or the shading
+  horizon; trace it with Embree (origin offset by Tracer.epsilon along the geometric normal) to
+  y, and add next-event estimation of every light at y. The one-sample mixture weight
+  f cos / (p pdf_c + (1 - p) pdf_v) is the same whichever component drew wi (Veach 1997, ch. 9).
+A, lit points ("RSM texel with jitter"). Per pixel sample, pick light k with probability P_k
+  (proportional to a bound on its power), draw an emitted direction (point: uniform sphere;
+  spot: uniform in the cutoff cone; directional: a uniform point of raycast.directional_frame's
+  rectangle), trace to the first hit y, connect y -> x with a shadow ray.
+L, light tracing (BDPT with t = 1). Light paths as in A reach y; where y's specular lobe has
+  GGX alpha <= LIGHT_TRACED_ALPHA_MAX, sample the lobe by VNDF around the light's direction and
+  trace to x', connect x' to the camera with a shadow ray and splat into the pixel j that sees
+  x' (LIGHT_PATHS_PER_PIXEL paths per sample and valid pixel). Only these lobes: the diffuse lobe
+  of y and rougher lobes are left to C and A.
 
-BRDF evaluation. f is evaluated by the device BRDF (cl_kernels/ggx.h brdf_eval, the code that
-shades the direct light), once with a diffuse-only and once with a specular-only copy of the
-material table, so both AOVs use the renderer's exact conventions. The one exception is the
-specular term of materials with alpha < ALPHA_DEVICE_MIN: there f_s is a near-delta lobe, and
-the device (float32) recomputes h from float32 wi and v, whose rounding (~6e-8) is not small
+MIS. All densities are of y per m^2 at a given x: p_C = pdf_mix(wi) cos_y / r^2, p_A = P_k pdf_k
+cos_l / r_l^2 (directional: P_k cos_l / area), and for L the density of the pair (x, y) divided
+by the camera's, p_L = M P_k pdf_k (cos_l / r_l^2) pdf_vndf(y; light -> x) (cos_x / r^2) / W_j(x)
+(M = light paths per sample). W_j(x) = cos_x,cam / (c_j A_pix r_cam^2 cos_axis^3) is the density
+per m^2 of camera rays through pixel j that hit the surface of its centre (A_pix: the pixel's
+area on the image plane at distance 1; c_j: the fraction of the pixel those rays cover, measured
+with COVERAGE_SUBPIXELS^2 sub-pixel rays). Each lobe of y gets the balance heuristic over the
+strategies that reach it: a C sample contributes F / p_C * p_C / (p_C + p_A [+ p_L]), an A sample
+F / (p_A + p_C [+ p_L]), an L splat W_j F / (W_j p_C + W_j p_A + M p_e p_b) (p_L only for the
+light-traced specular lobes); the weights of every path sum to 1, so the sum is unbiased. One
+sample of the estimator per pixel is one C sample, one A sample and the splats of M light paths:
+samples are independent and identically distributed, so the standard error below stays honest.
+`strategy` "camera" runs C alone and "light" runs L alone on its lobes (C elsewhere); they
+estimate the same image and are what the tests compare.
+
+What is estimated. C and A estimate the radiance at the pixel-centre hit, what every other method
+shades. L cannot (a splat lands at a random x' of the pixel): it estimates the average over the
+part S_j of pixel j's footprint that lies on its centre's surface (same material, shading normals
+within 30 degrees, within one pixel footprint of the centre's tangent plane, SAME_SURFACE_COS):
+an anti-aliased value of that surface, never light from another surface in the pixel. Where L's
+weight is large (caustics and reflections of lit surfaces in near-mirrors) the reference is thus
+that average. The point value is out of reach there: the camera side finds a path through a lobe
+of width alpha only with probability ~(alpha d)^2 / area per sample (1e-5 to 1e-7 on the shipped
+mirror scenes). Measured at 64^2 as the RMS difference between pixel footprints of 1 and 1/3 of
+a pixel around the same centres, over the image mean: cornell_glossy below the noise (<= 2 %),
+mirror_floor 3.4 %, caustic_ring 69 %: its caustic lines (alpha = 0.0049, ~2.5 mm wide) are far
+below the 64^2 footprint (~5 cm), so their pixel-centre values are aliased point samples.
+
+Why this design (measured; 64^2, 256 spp, CPU seconds of the process on a shared 2-core machine,
+RMS standard error over the image mean; efficiency = 1 / (stderr^2 time) relative to C):
+
+    scene          C alone        C+A            C+L (M=2)      C+A+L (M=2)
+    mirror_floor   8.54, 2.0 s    8.35, 3.9 s    0.080, 4.6 s   0.080, 6.2 s   (x0.6, x4900, x3600)
+    caustic_ring   11.0, 1.7 s    9.99, 2.7 s    0.157, 3.5 s   0.157, 4.7 s   (x0.7, x2400, x1800)
+    cornell_glossy 0.864, 2.7 s   0.616, 4.8 s   0.098, 5.3 s   0.082, 7.4 s   (x0.9, x40, x41)
+    point_room*    0.147          x1.7           x0.6           x1.7
+    flashlight*    0.323          x1.6           x1.0           x1.9
+    sun_room*      0.464          x0.8           x1.7           x1.9
+    (* 128 spp.) A alone (design (a)) helps little where it matters: the near-mirror lobe at y is
+    as narrow seen from the light as from the camera (mirror_floor, caustic_ring: no change). L
+    is what cuts the noise on the mirror scenes and on cornell_glossy's glossy floor and block; A
+    pays on diffuse and rough scenes, so "mis" uses all three (MIS_STRATEGIES). M = 4 paths per
+    pixel is ~1.4x more efficient than 2 on the caustic scenes and ~1.7x less on the others.
+    At equal time against the former estimator (1024 spp; same machine, same run): mirror_floor
+    RMS stderr 4.65 -> 0.066 of the mean, caustic_ring 5.74 -> 0.119, cornell_glossy 0.42 -> 0.062.
+
+BRDF evaluation. For C, f at x is evaluated by the device BRDF (cl_kernels/ggx.h brdf_eval, the
+code that shades the direct light), once with a diffuse-only and once with a specular-only copy
+of the material table, so both AOVs use the renderer's exact conventions. The one exception is
+the specular term of materials with alpha < ALPHA_DEVICE_MIN: there f_s is a near-delta lobe,
+and the device (float32) recomputes h from float32 wi and v, whose rounding (~6e-8) is not small
 against alpha (down to 2^-31), so D(h) would be wrong by orders of magnitude. For those
 materials the specular weight is computed in float64 in a form where D cancels (D is the peak
 height of f_s and of pdf_v alike):
@@ -34,27 +87,49 @@ local frame. It never overflows: 1/D <= pi 2^62 in float64. For a VNDF-sampled d
 alpha -> 0 it tends to G2/G1 / (1 - p) = 1 / (1 - p), the mirror's weight, and for a
 cosine-sampled direction off the mirror to ~0, as it must. The device path and this form agree
 to float32 rounding wherever both are accurate (tests/test_reference.py checks it at roughness
-0.3); every pdf and sampling formula is float64 numpy.
+0.3). Everything else (f at y, f at the A and L vertices, every pdf and sampling formula) is
+float64 numpy with the same GGX (D from |n x h|^2 + a^2 (n.h)^2, finite down to alpha = 2^-31).
 
 Noise. Per pixel, the mean and M2 of (diffuse + glossy) are merged batch by batch with Chan et
 al.'s parallel formula in float64, giving the standard error of the mean
 sqrt(M2 / (N (N - 1))). With spp = 1 no variance can be estimated; indirect_stderr is then the
 magnitude of the single sample (100 %), a placeholder that marks the image as unconverged.
 
-Random numbers: one numpy Generator(seed); each sample of each valid pixel consumes three
-uniforms in (sample, pixel) order, so the samples do not depend on the batch size.
+Random numbers: three numpy Generators, seeded (seed), (seed, 1) and (seed, 2): C consumes three
+uniforms per sample of each valid pixel, A three more, L five per light path, each in (sample,
+pixel or path) order, so the samples do not depend on the batch size.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from tqdm import tqdm
 
 from . import direct, raycast
+from .scene import DirectionalLight, SpotLight
 
 # Specular terms of materials with GGX alpha below this are weighted analytically in float64
 # (module docstring): at alpha = 2^-6 the float32 half vector's rounding changes D by
 # ~2 * 6e-8 / alpha ~ 1e-5 relative, so the device is exact enough above it.
 ALPHA_DEVICE_MIN = 2.0 ** -6
+# Specular lobes of second vertices y with GGX alpha <= this are also reached by light tracing
+# (strategy L, module docstring); rougher lobes and diffuse ones are left to strategies C and A.
+# 0.3 (roughness 0.55) takes in the shipped lobes up to roughness 0.5: raising it from 0.1 to 0.3
+# measured x1.3-2.0 more efficient on flashlight, sun_room and mesh_torus_knot, and the footprint
+# average differs from the pixel-centre value least on rough lobes.
+LIGHT_TRACED_ALPHA_MAX = 0.3
+# Light paths per sample and valid pixel when `light_paths` is None (module docstring: 2 is the
+# measured compromise between the caustic scenes, which want more, and the rest).
+LIGHT_PATHS_PER_PIXEL = 2.0
+# Sub-pixel rays per axis that measure which part of each pixel shows the centre's surface.
+COVERAGE_SUBPIXELS = 8
+# "The same surface as the pixel centre": same material, shading normals within 30 degrees, and
+# within one pixel footprint of the centre's tangent plane.
+SAME_SURFACE_COS = math.cos(math.radians(30.0))
+STRATEGIES = ("mis", "camera", "light")
+# The strategies "mis" combines: C (camera), A (lit points), L (light tracing); module docstring.
+MIS_STRATEGIES = "CAL"
 # Rays traced per batch when `batch` is None: two Embree chunks (raycast._CHUNK), one per thread,
 # and ~100 MB of float64 temporaries.
 RAYS_PER_BATCH = 1 << 17
@@ -63,14 +138,19 @@ _TINY = 1e-300
 
 
 def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: bool = False,
-                     batch: int | None = None) -> dict:
+                     batch: int | None = None, strategy: str = "mis", light_paths: int | None = None) -> dict:
     """One-bounce indirect light by Monte Carlo path tracing (module docstring).
 
     renderer: a vsgl_cl.Renderer (its runtime, tracer and packed material table are used);
-    scene: the Scene being rendered (possibly an animation frame of renderer.scene: its lights are
-    used, the geometry and materials are the renderer's); gbuf: the camera raycast.GBuffer.
-    spp: samples per pixel, >= 1; seed: of the numpy Generator; progress: show a tqdm bar;
-    batch: samples per pixel traced at once (None: about RAYS_PER_BATCH rays per batch).
+    scene: the Scene being rendered (possibly an animation frame of renderer.scene: its lights and
+    camera are used, the geometry and materials are the renderer's); gbuf: the camera
+    raycast.GBuffer of scene.camera. spp: samples per pixel, >= 1; seed: of the numpy Generators;
+    progress: show a tqdm bar; batch: samples per pixel traced at once (None: about
+    RAYS_PER_BATCH rays per batch). strategy: "mis" (camera, lit-point and light-tracing samples
+    combined by the balance heuristic), "camera" (the camera strategy alone, the former
+    estimator) or "light" (light tracing alone for the specular lobes it covers, the camera
+    strategy for everything else); all three estimate the same image. light_paths: light paths
+    per sample (None: LIGHT_PATHS_PER_PIXEL per valid pixel).
 
     -> {"indirect_diffuse": (H, W, 3) float32 radiance [W/(m^2 sr)] through the rho_d/pi term,
         "indirect_glossy": (H, W, 3) float32 through the k_s * GGX term,
@@ -81,18 +161,14 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
         batch = _count("batch", batch)
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    if strategy not in STRATEGIES:
+        raise ValueError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
+    if light_paths is not None:
+        light_paths = _count("light_paths", light_paths)
     h, w = gbuf.material.shape
-    tracer, rt = renderer.tracer, renderer.runtime
+    tracer = renderer.tracer
     origin = np.asarray(gbuf.frame_origin if gbuf.frame_origin is not None else tracer.origin, np.float64)
-
-    mats = renderer.scene.material_arrays()
-    kd_m = mats["diffuse"].astype(np.float64)
-    ks_m = mats["specular"].astype(np.float64)
-    alpha_m = mats["alpha"].astype(np.float64)
-    sep_m = mats["separable"].astype(bool)
-    lum_d, lum_s = kd_m.mean(axis=1), ks_m.mean(axis=1)
-    lum = lum_d + lum_s
-    p_m = np.where(lum > 0, lum_d / np.where(lum > 0, lum, 1.0), 1.0)   # P(cosine sampling)
+    mats = _Materials(renderer.scene)
 
     # Camera hits that can reflect anything toward the camera.
     mat_all = gbuf.material.reshape(-1)
@@ -100,7 +176,7 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
     v_all = _unit(gbuf.view_dir.reshape(-1, 3).astype(np.float64))
     valid = mat_all >= 0
     mi = np.where(valid, mat_all, 0)
-    valid &= (lum[mi] > 0) & (np.sum(n_all * v_all, axis=1) > 0)   # f = 0 if v is below n's horizon
+    valid &= (mats.lum[mi] > 0) & (np.sum(n_all * v_all, axis=1) > 0)   # f = 0 if v is below n's horizon
     pix = np.flatnonzero(valid)
     npx = len(pix)
 
@@ -110,17 +186,38 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
     bar = tqdm(total=spp, disable=not progress, desc="reference", unit="spp", leave=False)
     try:
         if npx:
-            px = _Pixels(gbuf, origin, pix, mi[pix], n_all[pix], v_all[pix], kd_m, ks_m, alpha_m, sep_m, p_m)
-            ctx = _Device(renderer, scene, origin)
+            px = _Pixels(gbuf, origin, pix, mi[pix], n_all[pix], v_all[pix], mats)
+            lights = _Lights(scene, renderer.scene)
+            use = {"camera": "C", "light": "CL", "mis": MIS_STRATEGIES}[strategy]
+            m_paths = 0
+            if "L" in use and mats.traced.any() and lights.total > 0:
+                cam = _Camera(scene.camera, h, w)
+                px.prepare_splats(cam, tracer)
+                if np.any(px.coverage > 0):
+                    m_paths = light_paths or max(1, int(round(LIGHT_PATHS_PER_PIXEL * npx)))
+            ctx = _Context(renderer, px, mats, lights, m_paths, use_a="A" in use and lights.total > 0,
+                           light_only=strategy == "light")
             rng = np.random.default_rng(seed)
-            b = batch or max(1, min(spp, RAYS_PER_BATCH // npx))
+            rng_a = np.random.default_rng([seed, 1])   # lit points and light paths: their own streams
+            rng_l = np.random.default_rng([seed, 2])
+            b = batch or max(1, min(spp, RAYS_PER_BATCH // ((2 if ctx.use_a else 1) * npx + m_paths)))
             sum_d = np.zeros((npx, 3))
             sum_s = np.zeros((npx, 3))
             done = 0
             while done < spp:
                 k = min(b, spp - done)
                 u = rng.random((k, npx, 3))
-                cd, cs = _batch(px, ctx, u.reshape(-1, 3), k)
+                cd, cs = _camera_batch(px, ctx, u.reshape(-1, 3), k)
+                if ctx.use_a:
+                    ad, as_ = _lit_point_batch(px, ctx, rng_a.random((k * npx, 3)), k)
+                    cd += ad
+                    cs += as_
+                if m_paths:
+                    ul = rng_l.random((k * m_paths, 5))
+                    tgt, sd, ss = _light_batch(px, ctx, cam, ul)
+                    for c in range(3):
+                        cd[:, c] += np.bincount(tgt, sd[:, c], minlength=k * npx)
+                        cs[:, c] += np.bincount(tgt, ss[:, c], minlength=k * npx)
                 cd, cs = cd.reshape(k, npx, 3), cs.reshape(k, npx, 3)
                 sum_d += cd.sum(axis=0)
                 sum_s += cs.sum(axis=0)
@@ -224,38 +321,251 @@ def specular_weight(iz, inv_d, oz, a2, p, separable):
     return specular_over_d(iz, oz, a2, separable) * iz / np.maximum(den, _TINY)
 
 
-# --------------------------------------------------------------------------- per-batch work
-class _Pixels:
-    """The valid camera hits, float64, with their local frames and materials."""
+def inv_ggx_d_world(n, h, a2):
+    """1 / D(h) for world-space unit n and h with n.h > 0: t = |n x h|^2 + alpha^2 (n.h)^2 (the
+    form of ggx.h ggx_d, exact near the peak)."""
+    c = np.cross(n, h)
+    nh = _dot(n, h)
+    t = _dot(c, c) + a2 * nh * nh
+    return np.pi * t * t / a2
 
-    def __init__(self, gbuf, origin, pix, mat, n, v, kd_m, ks_m, alpha_m, sep_m, p_m):
+
+# --------------------------------------------------------------------------- scene data
+class _Materials:
+    """The material table in float64, with the strategy choices that depend on it."""
+
+    def __init__(self, scene):
+        m = scene.material_arrays()
+        self.kd = m["diffuse"].astype(np.float64)
+        self.ks = m["specular"].astype(np.float64)
+        self.alpha = m["alpha"].astype(np.float64)
+        self.a2 = self.alpha ** 2
+        self.sep = m["separable"].astype(bool)
+        lum_d, lum_s = self.kd.mean(axis=1), self.ks.mean(axis=1)
+        self.lum = lum_d + lum_s
+        self.p = np.where(self.lum > 0, lum_d / np.where(self.lum > 0, self.lum, 1.0), 1.0)   # P(cosine sampling)
+        # Specular lobes light tracing reaches at the second vertex (strategy L).
+        self.traced = (lum_s > 0) & (self.alpha <= LIGHT_TRACED_ALPHA_MAX)
+
+
+class _Lights:
+    """Emission sampling and next-event estimation for the scene's lights, float64.
+
+    A light path picks light k with probability P_k proportional to (a bound on) its power, then
+    a direction: uniform on the sphere (point), uniform in the cutoff cone (spot), or a ray along
+    the light from a uniform point of raycast.directional_frame's rectangle (directional). pdf_k
+    is per steradian (point, spot) or per m^2 of that rectangle (directional); `area_pdf` turns
+    it into the density of the first hit y per m^2 of surface."""
+
+    def __init__(self, scene, geometry_scene):
+        self.lights = list(scene.lights)
+        power, self.pdf, self.frames = [], [], []
+        for L in self.lights:
+            if isinstance(L, DirectionalLight):
+                fr = raycast.directional_frame(geometry_scene, L)
+                area = 4.0 * fr[3] * fr[4]
+                power.append(float(np.mean(L.irradiance)) * area)
+                self.pdf.append(1.0 / area)
+                self.frames.append(fr)
+            else:
+                cut = math.radians(L.cutoff_deg) if isinstance(L, SpotLight) else math.pi
+                solid = 2.0 * math.pi * (1.0 - math.cos(cut))
+                power.append(float(np.mean(L.intensity)) * solid)
+                self.pdf.append(1.0 / solid)
+                self.frames.append(raycast.onb(L.direction) if isinstance(L, SpotLight) else None)
+        power = np.maximum(np.asarray(power, np.float64), 0.0)
+        self.total = float(power.sum())
+        self.prob = power / self.total if self.total > 0 else power
+        self.cdf = np.cumsum(self.prob)
+
+    def emission(self, k, d):
+        """Radiant intensity (m, 3) of point/spot light k in unit directions d (m, 3) from it."""
+        L = self.lights[k]
+        if isinstance(L, SpotLight):
+            return L.intensity[None, :] * raycast.spot_falloff(d @ L.direction, L.cutoff_deg, L.beam_deg)[:, None]
+        return np.broadcast_to(L.intensity, d.shape).astype(np.float64)
+
+    def sample(self, u):
+        """Light paths' first rays from uniforms u (n, 3) -> (light index (n,), origin, unit
+        direction (n, 3), emitted intensity [W/sr] or irradiance [W/m^2] (n, 3), P_k pdf_k (n,))."""
+        n = len(u)
+        k = np.minimum(np.searchsorted(self.cdf, u[:, 0] * self.cdf[-1], side="right"), len(self.lights) - 1)
+        o, d, e, pdf = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n)
+        for i, L in enumerate(self.lights):
+            s = slice(None) if len(self.lights) == 1 else np.flatnonzero(k == i)
+            if self.prob[i] <= 0:
+                continue
+            u1, u2 = u[s, 1], u[s, 2]
+            if isinstance(L, DirectionalLight):
+                centre, t, b, hw, hh, depth = self.frames[i]
+                o[s] = (centre - depth * L.direction)[None] + ((2 * u1 - 1) * hw)[:, None] * t + ((2 * u2 - 1) * hh)[:, None] * b
+                d[s] = L.direction
+                e[s] = L.irradiance
+            else:
+                o[s] = L.position
+                phi = 2.0 * np.pi * u2
+                if isinstance(L, SpotLight):
+                    ct = 1.0 - u1 * (1.0 - math.cos(math.radians(L.cutoff_deg)))
+                    t, b = self.frames[i]
+                    axis = L.direction
+                else:
+                    ct = 1.0 - 2.0 * u1
+                    t, b, axis = np.eye(3)
+                st = np.sqrt(np.maximum(1.0 - ct * ct, 0.0))
+                di = _unit(ct[:, None] * axis + (st * np.cos(phi))[:, None] * t + (st * np.sin(phi))[:, None] * b)
+                d[s] = di
+                e[s] = self.emission(i, di)
+            pdf[s] = self.prob[i] * self.pdf[i]
+        return k, o, d, e, pdf
+
+    def area_pdf(self, k, cos_g, dist2):
+        """Density per m^2 of the first hit of a light path from light k (P_k included), for the
+        geometric cosine cos_g at the hit and its squared distance to the light."""
+        if isinstance(self.lights[k], DirectionalLight):
+            return self.prob[k] * self.pdf[k] * cos_g
+        return self.prob[k] * self.pdf[k] * cos_g / dist2
+
+    def incident(self, k, y, ng, tracer):
+        """Direct light of light k at points y (geometric normals ng): -> (unit directions to the
+        light (m, 3), squared distances (m,), irradiance on a plane facing the light times
+        visibility (m, 3)). Shadow rays as raycast.light_visibility: origin offset along ng toward
+        the light, ending that far short of it."""
+        L, eps = self.lights[k], tracer.epsilon
+        m = len(y)
+        if isinstance(L, DirectionalLight):
+            wl = np.broadcast_to(-L.direction, y.shape)
+            d2 = np.ones(m)
+            e = np.broadcast_to(L.irradiance, y.shape).astype(np.float64)
+        else:
+            dl = L.position - y
+            d2 = np.sum(dl * dl, axis=1)
+            wl = dl / np.sqrt(np.maximum(d2, _TINY))[:, None]
+            e = self.emission(k, -wl) / np.maximum(d2, _TINY)[:, None]
+        ok = np.any(e > 0, axis=1) & (_dot(ng, wl) > 0)
+        e = np.where(ok[:, None], e, 0.0)
+        lit = np.flatnonzero(ok)
+        if len(lit):
+            o = y[lit] + ng[lit] * eps
+            if isinstance(L, DirectionalLight):
+                far = np.full(len(lit), 1e30)
+            else:
+                far = np.maximum(np.linalg.norm(L.position - o, axis=1) - eps, 0.0)
+            vis = tracer.visible(o, wl[lit], far)
+            e[lit[~vis]] = 0.0
+        return np.ascontiguousarray(wl), d2, e
+
+
+class _Camera:
+    """The pinhole of raycast.camera_rays: pixel centres on the image plane at distance 1."""
+
+    def __init__(self, cam, h, w):
+        if (cam.height, cam.width) != (h, w):
+            raise ValueError(f"gbuf: {h}x{w} pixels, but the scene's camera has {cam.height}x{cam.width}")
+        self.pos, self.fwd, self.right, self.up = (np.asarray(a, np.float64) for a in
+                                                   (cam.position, cam.forward, cam.right, cam.up))
+        self.h, self.w = h, w
+        self.th = math.tan(math.radians(cam.fov_y_deg) / 2)
+        self.tw = self.th * w / h
+        self.pixel_area = (2 * self.tw / w) * (2 * self.th / h)   # on the image plane
+        self.pixel_angle = 2 * self.th / h
+
+    def project(self, x):
+        """World points (n, 3) -> (flat pixel index or -1 (n,), unit direction camera -> x,
+        distance, cos to the optical axis)."""
+        d = x - self.pos
+        r = np.linalg.norm(d, axis=1)
+        d = d / np.maximum(r, _TINY)[:, None]
+        z = d @ self.fwd
+        zs = np.where(z > 0, z, 1.0)
+        col = np.floor(((d @ self.right) / zs / self.tw + 1.0) * 0.5 * self.w)
+        row = np.floor((1.0 - (d @ self.up) / zs / self.th) * 0.5 * self.h)
+        ok = (z > 0) & (col >= 0) & (col < self.w) & (row >= 0) & (row < self.h)
+        flat = np.where(ok, row * self.w + col, -1).astype(np.int64)
+        return flat, d, r, z
+
+    def subpixel_rays(self, flat, k):
+        """k x k stratified ray directions (len(flat) * k * k, 3) through each pixel."""
+        row, col = np.divmod(np.asarray(flat, np.int64), self.w)
+        s = (np.arange(k) + 0.5) / k
+        sx, sy = np.meshgrid(s, s)
+        cx = ((col[:, None] + sx.reshape(1, -1)) / self.w * 2 - 1) * self.tw
+        cy = (1 - (row[:, None] + sy.reshape(1, -1)) / self.h * 2) * self.th
+        d = self.fwd + cx.reshape(-1, 1) * self.right + cy.reshape(-1, 1) * self.up
+        return _unit(d)
+
+
+class _Pixels:
+    """The valid camera hits, float64, with their local frames and materials; for light tracing
+    also the camera's importance at the hit and the pixel's coverage by the hit's surface."""
+
+    def __init__(self, gbuf, origin, pix, mat, n, v, mats):
+        self.pix = pix
         self.x = gbuf.position.reshape(-1, 3)[pix].astype(np.float64) + origin
         self.ng = _unit(gbuf.geo_normal.reshape(-1, 3)[pix].astype(np.float64))
         self.n, self.v, self.mat = n, v, mat
         self.t, self.b = onb(n)
         self.vl = np.stack([_dot(v, self.t), _dot(v, self.b), _dot(v, n)], axis=1)
         self.vl[:, 2] = np.maximum(self.vl[:, 2], 1e-300)   # > 0 for valid pixels already
-        self.alpha = alpha_m[mat]
+        self.alpha = mats.alpha[mat]
         self.a2 = self.alpha ** 2
-        self.sep = sep_m[mat]
-        self.p = p_m[mat]
-        self.kd, self.ks = kd_m[mat], ks_m[mat]
+        self.sep = mats.sep[mat]
+        self.p = mats.p[mat]
+        self.kd, self.ks = mats.kd[mat], mats.ks[mat]
         self.device_spec = self.alpha >= ALPHA_DEVICE_MIN
+        self.coverage = np.zeros(len(pix))
+        self.w_cam = np.zeros(len(pix))
+
+    def prepare_splats(self, cam, tracer):
+        """Per pixel j: the lookup flat pixel -> j, the footprint tolerance, the coverage c_j (the
+        fraction of the pixel whose camera ray hits the centre's surface, from k x k sub-pixel
+        rays) and W_j = the camera's density of hits at the centre per m^2 over that part."""
+        npx = len(self.pix)
+        self.lookup = np.full(cam.h * cam.w, -1, np.int64)
+        self.lookup[self.pix] = np.arange(npx)
+        r0 = np.linalg.norm(self.x - cam.pos, axis=1)
+        self.tol = np.maximum(r0 * cam.pixel_angle, 4.0 * tracer.epsilon)
+        k = COVERAGE_SUBPIXELS
+        per = max(1, RAYS_PER_BATCH // (k * k))
+        cov = np.zeros(npx)
+        for a in range(0, npx, per):
+            j = np.arange(a, min(a + per, npx))
+            d = cam.subpixel_rays(self.pix[j], k)
+            hit, pos, ns, ng, mat = tracer.surface(np.broadcast_to(cam.pos, d.shape), d)
+            jj = np.repeat(j, k * k)
+            ok = hit & self.same_surface(jj, mat, pos, ns) & (_dot(ns, -d) > 0)
+            cov[j] = ok.reshape(-1, k * k).mean(axis=1)
+        self.coverage = cov
+        cos_c = ((self.x - cam.pos) @ cam.fwd) / r0
+        w = _dot(self.ng, self.v) / (cam.pixel_area * r0 * r0 * cos_c ** 3)
+        self.w_cam = np.where(cov > 0, w / np.maximum(cov, _TINY), 0.0)
+
+    def same_surface(self, j, mat, pos, ns):
+        """Whether hits (pos, shading normal ns facing the camera, material) lie on the surface
+        of pixel j's centre (SAME_SURFACE_COS, footprint tolerance)."""
+        return ((mat == self.mat[j]) & (_dot(ns, self.n[j]) >= SAME_SURFACE_COS)
+                & (np.abs(_dot(pos - self.x[j], self.ng[j])) <= self.tol[j]))
 
 
-class _Device:
-    """What the bounce needs on the renderer's device: lights, split material tables."""
+class _Context:
+    """What every batch needs: tracer, materials, lights, the strategies in use, the device BRDF."""
 
-    def __init__(self, renderer, scene, origin):
-        self.renderer, self.scene, self.origin = renderer, scene, origin
-        self.rt, self.tracer = renderer.runtime, renderer.tracer
-        self.lights = self.rt.buffer(direct.pack_lights(scene, origin))
+    def __init__(self, renderer, px, mats, lights, m_paths, use_a, light_only):
+        self.tracer, self.px, self.mats, self.lights = renderer.tracer, px, mats, lights
+        self.m_paths, self.use_a, self.light_only = m_paths, use_a, light_only
+        self.rt = renderer.runtime
         packed = direct.pack_materials(renderer.scene).reshape(-1, 2, 4)
         diffuse_only, specular_only = packed.copy(), packed.copy()
         diffuse_only[:, 1, :3] = 0.0
         specular_only[:, 0, :3] = 0.0
         self.nmat = len(packed)
         self.split_materials = self.rt.buffer(np.concatenate([diffuse_only, specular_only]).reshape(-1, 4))
+
+    def traced_at(self, mat, j):
+        """Whether light tracing reaches the specular lobe of material `mat` at y and pixel j's
+        centre x (m,) bool: the lobe is light-traced and the pixel takes splats."""
+        if not self.m_paths:
+            return np.zeros(len(mat), bool)
+        return self.mats.traced[mat] & (self.px.w_cam[j] > 0)
 
     def brdf(self, n, wi, wo, mat):
         """Device f_d and f_s (m, 3) float64 (ggx.h brdf_eval via cl_kernels/probe.cl)."""
@@ -271,29 +581,11 @@ class _Device:
         f = rt.unsoa(rt.read(out, (3 * npad,)), 2 * m).astype(np.float64)
         return f[:m], f[m:]
 
-    def radiance(self, hit, pos, ns, ng, mat, wi):
-        """L(y -> x) (m, 3) float64: direct light leaving the bounce hits y toward -wi."""
-        rt, m = self.rt, len(hit)
-        ok = hit & (mat >= 0)
-        f3 = lambda a: np.ascontiguousarray(a.reshape(m, 1, 3), np.float32)
-        gb = raycast.GBuffer(position=f3(np.where(ok[:, None], pos - self.origin, 0.0)),
-                             normal=f3(np.where(ok[:, None], ns, 0.0)), geo_normal=f3(np.where(ok[:, None], ng, 0.0)),
-                             material=np.where(ok, mat, -1).astype(np.int32).reshape(m, 1), view_dir=f3(-wi),
-                             frame_origin=self.origin)
-        vis = raycast.light_visibility(self.scene, self.tracer, gb)
-        up = self.renderer._upload_gbuffer(gb)
-        n0 = len(rt.events)
-        # Always the full kernel: the glossy reflection of direct light at y (light -> glossy y -> x)
-        # is part of the truth whether or not the camera sees glossy receivers.
-        buf = direct.render_direct(rt, up, self.lights, self.renderer._materials, len(self.scene.lights), vis,
-                                   {"HAVE_GLOSSY_RECEIVERS": 1})
-        # The frame's timings (Runtime.collect_timings) get this stage's device time under its own name.
-        rt.events[n0:] = [("reference_direct", ev) for _, ev in rt.events[n0:]]
-        return rt.unsoa(rt.read(buf, (3 * up["npad"],)), m).astype(np.float64)
 
-
-def _batch(px: _Pixels, dev: _Device, u: np.ndarray, k: int):
-    """Contributions (k * npx, 3) to the diffuse and glossy AOVs of k samples of every pixel."""
+# --------------------------------------------------------------------------- per-batch work
+def _camera_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
+    """Strategy C: contributions (k * npx, 3) to the diffuse and glossy AOVs of k samples of
+    every pixel, each lobe at y weighted by the balance heuristic over the strategies in use."""
     npx = len(px.mat)
     idx = np.tile(np.arange(npx), k)
     vl, a2, p = px.vl[idx], px.a2[idx], px.p[idx]
@@ -320,10 +612,9 @@ def _batch(px: _Pixels, dev: _Device, u: np.ndarray, k: int):
     inv_d = inv_ggx_d(hl, a2)
     pdf = mixture_pdf(iz, inv_d, oz, a2, p)
     # Bounce ray, from x offset toward wi's side (accepted: wi . ng > 0).
-    o = px.x[ia] + px.ng[ia] * dev.tracer.epsilon
-    hit, pos, ns, ngy, maty = dev.tracer.surface(o, wi)
-    L = dev.radiance(hit, pos, ns, ngy, maty, wi)
-    fd, fs = dev.brdf(n[a], wi, px.v[ia], px.mat[ia])
+    o = px.x[ia] + px.ng[ia] * ctx.tracer.epsilon
+    L = _radiance_at_y(px, ctx, ia, o, wi, pdf)
+    fd, fs = ctx.brdf(n[a], wi, px.v[ia], px.mat[ia])
     scale = (iz / np.maximum(pdf, _TINY))[:, None]
     wd = fd * scale
     ws_analytic = px.ks[ia] * specular_weight(iz, inv_d, oz, a2, p, px.sep[ia])[:, None]
@@ -331,6 +622,220 @@ def _batch(px: _Pixels, dev: _Device, u: np.ndarray, k: int):
     cd[a] = wd * L
     cs[a] = ws * L
     return cd, cs
+
+
+def _radiance_at_y(px, ctx, ia, o, wi, pdf_x):
+    """Direct light leaving the bounce hits y toward x (m, 3) float64, each lobe of y weighted
+    for strategy C: L = sum_k [rho_d/pi w_C,d + f_s w_C,s] E_k with E_k = I_k S cos_l V / r_l^2
+    and the balance-heuristic weights w_C = p_C / (p_C + p_A + p_L) (module docstring, "MIS")."""
+    mats, lights = ctx.mats, ctx.lights
+    m = len(ia)
+    out = np.zeros((m, 3))
+    hit, y, ns, ng, mat = ctx.tracer.surface(o, wi)
+    ok = hit & (mat >= 0)
+    mi = np.where(ok, mat, 0)
+    wo = -wi
+    oz = _dot(ns, wo)
+    ok &= (mats.lum[mi] > 0) & (oz > 0)   # y reflects toward x only above its shading horizon
+    s = np.flatnonzero(ok)
+    if not len(s):
+        return out
+    y, ns, ng, mi, wo, oz, xs, wi = y[s], ns[s], ng[s], mi[s], wo[s], oz[s], ia[s], wi[s]
+    kd, ks, a2, sep = mats.kd[mi], mats.ks[mi], mats.a2[mi], mats.sep[mi]
+    r2 = np.sum((y - px.x[xs]) ** 2, axis=1)
+    p_c = pdf_x[s] * _dot(ng, wo) / r2                           # per m^2 at y
+    cos_x = _dot(px.ng[xs], wi)                                  # geometric cosine at x toward y
+    traced = ctx.traced_at(mi, xs)
+    acc = np.zeros((len(s), 3))
+    for kk in range(len(lights.lights)):
+        wl, d2, e = lights.incident(kk, y, ng, ctx.tracer)
+        il = _dot(ns, wl)
+        lit = np.flatnonzero(np.any(e > 0, axis=1) & (il > 0))
+        if not len(lit):
+            continue
+        il_, oz_, a2_ = il[lit], oz[lit], a2[lit]
+        fs = specular_over_d(il_, oz_, a2_, sep[lit]) / inv_ggx_d_world(ns[lit], _unit(wl[lit] + wo[lit]), a2_)
+        pc = p_c[lit]
+        pa = lights.area_pdf(kk, _dot(ng[lit], wl[lit]), d2[lit]) if ctx.use_a else 0.0
+        pl = np.zeros(len(lit))
+        tr = traced[lit]
+        if ctx.m_paths and tr.any():
+            pe = lights.area_pdf(kk, _dot(ng[lit], wl[lit]), d2[lit])
+            pl = np.where(tr, ctx.m_paths * pe * vndf_pdf_over_d(il_, a2_) / np.maximum(
+                inv_ggx_d_world(ns[lit], _unit(wl[lit] + wo[lit]), a2_), _TINY) * cos_x[lit]
+                / (r2[lit] * np.maximum(px.w_cam[xs[lit]], _TINY)), 0.0)
+        w_d = pc / np.maximum(pc + pa, _TINY)
+        w_s = np.where(tr & ctx.light_only, 0.0, pc / np.maximum(pc + pa + pl, _TINY))
+        acc[lit] += (kd[lit] / np.pi * w_d[:, None] + ks[lit] * (fs * w_s)[:, None]) * (e[lit] * il_[:, None])
+    out[s] = acc
+    return out
+
+
+def _lit_point_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
+    """Strategy A: per pixel sample, a point y drawn from a light's emission (the light path's
+    first hit), connected to the pixel's hit x with a shadow ray. -> contributions (k * npx, 3)
+    to the diffuse and glossy AOVs, each lobe of y weighted by the balance heuristic."""
+    mats, lights, tracer, eps = ctx.mats, ctx.lights, ctx.tracer, ctx.tracer.epsilon
+    npx = len(px.mat)
+    cd = np.zeros((k * npx, 3))
+    cs = np.zeros((k * npx, 3))
+    kl, o, d, e, pdf_e = lights.sample(u)
+    xs = np.tile(np.arange(npx), k)
+    smp = np.arange(k * npx)
+    hit, y, ns, ng, my = tracer.surface(o, d)
+    wl = -d
+    il = _dot(ns, wl)
+    ok = hit & (my >= 0) & np.any(e > 0, axis=1)
+    mi = np.where(ok, my, 0)
+    ok &= (mats.lum[mi] > 0) & (il > 0)
+    s = np.flatnonzero(ok)
+    if not len(s):
+        return cd, cs
+    kl, o, y, ns, ng, my, wl, il, e, xs, smp = (a[s] for a in (kl, o, y, ns, ng, my, wl, il, e, xs, smp))
+    dxy = y - px.x[xs]
+    r2 = np.sum(dxy * dxy, axis=1)
+    wi = dxy / np.sqrt(np.maximum(r2, _TINY))[:, None]
+    wo = -wi
+    iz, oz, cos_x, cos_y = _dot(px.n[xs], wi), _dot(ns, wo), _dot(px.ng[xs], wi), _dot(ng, wo)
+    ok = (iz > 0) & (cos_x > 0) & (oz > 0) & (cos_y > 0) & (r2 > 0)
+    s = np.flatnonzero(ok)
+    if not len(s):
+        return cd, cs
+    kl, o, y, ns, ng, my, wl, il, e, xs, smp, r2, wi, wo, iz, oz, cos_x, cos_y = (
+        a[s] for a in (kl, o, y, ns, ng, my, wl, il, e, xs, smp, r2, wi, wo, iz, oz, cos_x, cos_y))
+    # Shadow ray x <-> y, both ends offset toward each other (raycast.pair_visibility).
+    ox = px.x[xs] + px.ng[xs] * eps
+    t = (y + ng * eps) - ox
+    dist = np.linalg.norm(t, axis=1)
+    vis = tracer.visible(ox, t / np.maximum(dist, _TINY)[:, None], np.maximum(dist - eps, 0.0))
+    s = np.flatnonzero(vis)
+    if not len(s):
+        return cd, cs
+    kl, o, y, ns, ng, my, wl, il, e, xs, smp, r2, wi, wo, iz, oz, cos_x, cos_y = (
+        a[s] for a in (kl, o, y, ns, ng, my, wl, il, e, xs, smp, r2, wi, wo, iz, oz, cos_x, cos_y))
+    pa, irr = np.empty(len(s)), np.empty((len(s), 3))
+    for i in range(len(lights.lights)):
+        t = np.flatnonzero(kl == i)
+        if len(t):
+            d2 = (np.sum((y[t] - o[t]) ** 2, axis=1) if not isinstance(lights.lights[i], DirectionalLight)
+                  else np.ones(len(t)))
+            pa[t] = lights.area_pdf(i, _dot(ng[t], wl[t]), d2)
+            irr[t] = e[t] / d2[:, None]
+    # BRDFs at x (toward the camera) and at y (light -> x), float64.
+    a2x = px.a2[xs]
+    inv_dx = inv_ggx_d_world(px.n[xs], _unit(wi + px.v[xs]), a2x)
+    vz = px.vl[xs, 2]
+    fxs = px.ks[xs] * (specular_over_d(iz, vz, a2x, px.sep[xs]) / inv_dx)[:, None]
+    fxd = px.kd[xs] / np.pi
+    a2y = mats.a2[my]
+    inv_dy = inv_ggx_d_world(ns, _unit(wl + wo), a2y)
+    fys = mats.ks[my] * (specular_over_d(il, oz, a2y, mats.sep[my]) / inv_dy)[:, None]
+    fyd = mats.kd[my] / np.pi
+    pc = mixture_pdf(iz, inv_dx, vz, a2x, px.p[xs]) * cos_y / r2
+    traced = ctx.traced_at(my, xs)
+    pl = np.zeros(len(s))
+    if ctx.m_paths and traced.any():
+        pl = np.where(traced, ctx.m_paths * pa * vndf_pdf_over_d(il, a2y) / inv_dy * cos_x
+                      / (r2 * np.maximum(px.w_cam[xs], _TINY)), 0.0)
+    g = iz * cos_y / r2
+    w_d = g / np.maximum(pa + pc, _TINY)                 # F / (p_A + p_C) per unit f_x f_y E
+    w_s = g / np.maximum(pa + pc + pl, _TINY)
+    ly = (fyd * w_d[:, None] + fys * w_s[:, None]) * (irr * il[:, None])
+    cd[smp] = fxd * ly
+    cs[smp] = fxs * ly
+    return cd, cs
+
+
+def _light_batch(px: _Pixels, ctx: _Context, cam: _Camera, u: np.ndarray):
+    """Strategy L: light paths light -> y (a light-traced specular lobe, sampled by VNDF around
+    the light's direction) -> x -> camera, splatted into the pixel that sees x when x lies on
+    the surface of that pixel's centre. u: (n, 5) uniforms of n = k * M paths in (sample, path)
+    order. -> (flat target sample * npx + j, diffuse and glossy contributions (m, 3))."""
+    mats, lights, tracer = ctx.mats, ctx.lights, ctx.tracer
+    npx, m_paths, eps = len(px.mat), ctx.m_paths, tracer.epsilon
+    empty = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
+    kl, o, d, e, pdf_e = lights.sample(u[:, :3])
+    path = np.arange(len(u))
+    # 1. The first hit y, on a light-traced specular lobe facing the light.
+    hit, y, ns, ng, my = tracer.surface(o, d)
+    wl = -d
+    il = _dot(ns, wl)
+    ok = hit & (my >= 0) & np.any(e > 0, axis=1) & (pdf_e > 0)
+    mi = np.where(ok, my, 0)
+    ok &= mats.traced[mi] & (il > 0)
+    s = np.flatnonzero(ok)
+    if not len(s):
+        return empty
+    path, kl, o, y, ns, ng, my, wl, il, e, u = (a[s] for a in (path, kl, o, y, ns, ng, my, wl, il, e, u))
+    cg = _dot(ng, wl)
+    pe = np.empty(len(s))
+    irr = np.empty((len(s), 3))
+    for i, L in enumerate(lights.lights):
+        t = np.flatnonzero(kl == i)
+        if not len(t):
+            continue
+        d2 = np.sum((y[t] - o[t]) ** 2, axis=1) if not isinstance(L, DirectionalLight) else np.ones(len(t))
+        pe[t] = lights.area_pdf(i, cg[t], d2)
+        irr[t] = e[t] / d2[:, None]
+    # 2. VNDF around the light's direction at y: the mirror-like bounce toward x.
+    alpha, a2 = mats.alpha[my], mats.a2[my]
+    t, b = onb(ns)
+    vl = np.stack([_dot(wl, t), _dot(wl, b), il], axis=1)
+    hl = sample_vndf(vl, alpha, u[:, 3], u[:, 4])
+    ol = 2.0 * _dot(vl, hl)[:, None] * hl - vl
+    wy = _unit(ol[:, :1] * t + ol[:, 1:2] * b + ol[:, 2:] * ns)
+    ok = (ol[:, 2] > 0) & (hl[:, 2] > 0) & (_dot(wy, ng) > 0)
+    s = np.flatnonzero(ok)
+    if not len(s):
+        return empty
+    path, y, ng, my, il, irr, pe, hl, ol, wy, a2 = (a[s] for a in (path, y, ng, my, il, irr, pe, hl, ol, wy, a2))
+    inv_dy = inv_ggx_d(hl, a2)
+    pv = vndf_pdf_over_d(il, a2) / inv_dy                                  # VNDF pdf per sr
+    fy = mats.ks[my] * (specular_over_d(il, ol[:, 2], a2, mats.sep[my]) / inv_dy)[:, None] * (irr * il[:, None])
+    cos_y = _dot(ng, wy)
+    # 3. The hit x, seen by the camera from the side y lies on, on its pixel centre's surface.
+    hit, x, nx, gx, mx = tracer.surface(y + ng * eps, wy)
+    ok = hit & (mx >= 0)
+    mi = np.where(ok, mx, 0)
+    ok &= mats.lum[mi] > 0
+    flat, dc, rc, cos_c = cam.project(x)
+    vx = -dc
+    wix = -wy
+    ok &= (flat >= 0) & (_dot(gx, vx) > 0) & (_dot(nx, vx) > 0) & (_dot(nx, wix) > 0)
+    j = np.where(ok, px.lookup[np.maximum(flat, 0)], -1)
+    ok &= j >= 0
+    jj = np.maximum(j, 0)
+    ok &= (px.w_cam[jj] > 0) & px.same_surface(jj, mi, x, nx)
+    s = np.flatnonzero(ok)
+    if not len(s):
+        return empty
+    keep = lambda s, *arrs: tuple(a[s] for a in arrs)
+    path, j, x, nx, gx, mx, vx, wix, rc, cos_c, fy, pe, pv, cos_y, y = keep(
+        s, path, j, x, nx, gx, mx, vx, wix, rc, cos_c, fy, pe, pv, cos_y, y)
+    vis = tracer.visible(x + gx * eps, vx, np.maximum(rc - eps, 0.0))
+    s = np.flatnonzero(vis)
+    if not len(s):
+        return empty
+    path, j, x, nx, gx, mx, vx, wix, rc, cos_c, fy, pe, pv, cos_y, y = keep(
+        s, path, j, x, nx, gx, mx, vx, wix, rc, cos_c, fy, pe, pv, cos_y, y)
+    # 4. The contribution W F / (W p_C + W p_A + M p_L) (module docstring, "MIS").
+    iz, oz = _dot(nx, wix), _dot(nx, vx)
+    a2x = mats.a2[mx]
+    inv_dx = inv_ggx_d_world(nx, _unit(wix + vx), a2x)
+    fsx = mats.ks[mx] * (specular_over_d(iz, oz, a2x, mats.sep[mx]) / inv_dx)[:, None]
+    fdx = mats.kd[mx] / np.pi
+    cos_x = _dot(gx, wix)
+    r2 = np.sum((x - y) ** 2, axis=1)
+    wc = _dot(gx, vx) / (cam.pixel_area * rc * rc * cos_c ** 3) / px.coverage[j]   # camera's density per m^2
+    pl = m_paths * pe * pv * cos_x / r2 / wc
+    den = pl.copy()
+    if not ctx.light_only:
+        den += mixture_pdf(iz, inv_dx, oz, a2x, mats.p[mx]) * cos_y / r2
+        if ctx.use_a:
+            den += pe
+    base = fy * (iz * cos_y / r2 / np.maximum(den, _TINY))[:, None]
+    tgt = (path // m_paths) * npx + j
+    return tgt, base * fdx, base * fsx
 
 
 class _Welford:
