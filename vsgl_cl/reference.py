@@ -30,9 +30,11 @@ by the camera's, p_L = M P_k pdf_k (cos_l / r_l^2) pdf_vndf(y; light -> x) (cos_
 per m^2 of camera rays through pixel j that hit the surface of its centre (A_pix: the pixel's
 area on the image plane at distance 1; c_j: the fraction of the pixel those rays cover, measured
 with COVERAGE_SUBPIXELS^2 sub-pixel rays). Each lobe of y gets the balance heuristic over the
-strategies that reach it: a C sample contributes F / p_C * p_C / (p_C + p_A [+ p_L]), an A sample
-F / (p_A + p_C [+ p_L]), an L splat W_j F / (W_j p_C + W_j p_A + M p_e p_b) (p_L only for the
-light-traced specular lobes); the weights of every path sum to 1, so the sum is unbiased. One
+strategies that reach it (F: the path's integrand per m^2 of y): a C sample contributes
+F / p_C * p_C / (p_C + p_A [+ p_L]), an A sample F / (p_A + p_C [+ p_L]), an L splat
+W_j F / (M p_y p_vndf cos_x / r^2) * p_L / (p_C + p_A + p_L) = F / (p_C + p_A + p_L) (p_y: the
+light path's density of y; p_L only for the light-traced specular lobes, and only in pixels
+with c_j > 0); the weights of every path sum to 1, so the sum is unbiased. One
 sample of the estimator per pixel is one C sample, one A sample and the splats of M light paths:
 samples are independent and identically distributed, so the standard error below stays honest.
 `strategy` "camera" runs C alone and "light" runs L alone on its lobes (C elsewhere); they
@@ -47,7 +49,7 @@ weight is large (caustics and reflections of lit surfaces in near-mirrors) the r
 that average. The point value is out of reach there: the camera side finds a path through a lobe
 of width alpha only with probability ~(alpha d)^2 / area per sample (1e-5 to 1e-7 on the shipped
 mirror scenes). Measured at 64^2 as the RMS difference between pixel footprints of 1 and 1/3 of
-a pixel around the same centres, over the image mean: cornell_glossy below the noise (<= 2 %),
+a pixel around the same centres, over the image mean: cornell_glossy not measurable (< ~3 %),
 mirror_floor 3.4 %, caustic_ring 69 %: its caustic lines (alpha = 0.0049, ~2.5 mm wide) are far
 below the 64^2 footprint (~5 cm), so their pixel-centre values are aliased point samples.
 
