@@ -705,11 +705,15 @@ def _lit_point_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
         return cd, cs
     kl, o, y, ns, ng, my, wl, il, e, xs, smp, r2, wi, wo, iz, oz, cos_x, cos_y = (
         a[s] for a in (kl, o, y, ns, ng, my, wl, il, e, xs, smp, r2, wi, wo, iz, oz, cos_x, cos_y))
-    # Shadow ray x <-> y, both ends offset toward each other (raycast.pair_visibility).
+    # Shadow ray x <-> y, both ends offset by eps along their normals to the sides facing each
+    # other (cos_x, cos_y > 0), traced all the way to y's offset point: stopping eps short of it
+    # (as raycast.pair_visibility does for RSM texels) let segments through a wall that meets y's
+    # surface within eps of a corner (a sealed box lit inside lit the floor outside). y is a
+    # continuous sample, so the borderline case of y exactly on an edge has probability 0.
     ox = px.x[xs] + px.ng[xs] * eps
     t = (y + ng * eps) - ox
     dist = np.linalg.norm(t, axis=1)
-    vis = tracer.visible(ox, t / np.maximum(dist, _TINY)[:, None], np.maximum(dist - eps, 0.0))
+    vis = tracer.visible(ox, t / np.maximum(dist, _TINY)[:, None], dist)
     s = np.flatnonzero(vis)
     if not len(s):
         return cd, cs
