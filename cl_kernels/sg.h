@@ -299,14 +299,18 @@ inline real sg_glossy_ndf(sg_frame f, real3 xi, real lam) {
 
 /* The same by the anisotropic SG of Xu et al. 2013 (§5.4b, the 2015 paper's choice): the NDF
    as an ASG around the mirror direction, times the SG, with the ASG x SG product integral of
-   §1.8 and k(w*) for the Smith form of the receiver (the ASG's per-pixel constants: sg_make_receiver). */
-inline real sg_glossy_asg(sg_frame f, real3 xi, real lam) {
+   §1.8 and k(w*) for the Smith form of the receiver (the ASG's per-pixel constants: sg_make_receiver).
+   Returns the integral over e^lexp, with lexp <= 0 in *lexp. */
+inline real sg_glossy_asg(sg_frame f, real3 xi, real lam, real *lexp) {
     real a2 = f.asg_a2, lx = f.lx, ly = f.ly;
     real3 zz = f.r, xx = f.e2, yy = f.yy;
     real nu = 0.5f * lam;
     real lx2 = lx * nu / pm_max(lx + nu, FLT_MIN), ly2 = ly * nu / pm_max(ly + nu, FLT_MIN);
     real xz = r3_dot(xi, zz), xx_ = r3_dot(xi, xx), xy = r3_dot(xi, yy);
-    real asg = pm_max(xz, 0.0f) * pm_exp(-lx2 * xx_ * xx_ - ly2 * xy * xy);
+    /* The ASG's Gaussian e^lexp is left out of the result: the caller multiplies it in with the
+       amplitude, so that it cannot underflow on its own (§7 #18). */
+    *lexp = -lx2 * xx_ * xx_ - ly2 * xy * xy;
+    real asg = pm_max(xz, 0.0f);
     /* pi / sqrt(...) is the sharp-lobe integral; it is capped at pi, the integral of the smoothing
        term alone, which bounds the product for wide lobes (alpha -> 1, lam -> 0). */
     real integral = M_PI_F / pm_max(sqrt((lx + nu) * (ly + nu)), 1.0f) * asg;

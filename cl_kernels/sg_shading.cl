@@ -32,7 +32,11 @@ inline void shade_lobe(sg_position pos, float4 lobe, float3 c, sg_frame f, real3
 #if GLOSSY_METHOD == 0
     real ts = L.amp * sg_glossy_ndf(f, L.axis, L.lam);
 #else
-    real ts = L.amp * sg_glossy_asg(f, L.axis, L.lam);
+    real lexp, g = sg_glossy_asg(f, L.axis, L.lam, &lexp);
+    real ts = L.amp * (g * pm_exp(lexp));
+    /* where the ASG's Gaussian alone underflows, exponentiate once with ln(amp g) (§7 #18) */
+    rmask tiny = lexp < -80.0f;
+    if (RANY(tiny)) ts = pm_select(ts, pm_exp(lexp + log(L.amp) + log(g)), tiny);
 #endif
     ts = pm_min(ts, FLT_MAX);   /* finite, so ts * 0 (a colour channel) is 0, not NaN */
     *sum_s = r3_add(*sum_s, r3(ts * c.x, ts * c.y, ts * c.z));

@@ -52,10 +52,11 @@ KNOWN = {
                 "value where only an intermediate does (the glossy factor is capped at FLT_MAX before amp and c "
                 "multiply it): e.g. a zero-variance VSGL at or next to a mirror-like receiver (sg.h "
                 "sg_glossy_ndf/asg, sg_shading.cl)",
-    "underflow-chain": "shade_points: the Psi / glossy factors multiply the amplitude after it is exponentiated "
-                       "(sg_incoming carries ln A only through 1/(2 pi sigma^2), §7 #18), and the ASG Gaussian "
-                       "factor is exponentiated on its own, so a representable result is flushed to 0 when such a "
-                       "product's intermediate underflows (sg.h sg_incoming, sg_glossy_asg)",
+    "underflow-chain": "shade_points: a glossy result within a few hundred FLT_MIN of 0 (measured: at most "
+                       "1.1e-36 in 2.6e5 random cases) can flush to 0 where a float32 intermediate of its product "
+                       "chain (the glossy factor times k_s and the lobe colour) passes below FLT_MIN; ln A is carried "
+                       "through 1/(2 pi sigma^2) and the ASG Gaussian (§7 #18), so larger results are exact (sg.h "
+                       "sg_incoming_lobe, sg_shading.cl shade_lobe)",
 }
 
 
