@@ -376,4 +376,6 @@ def test_subprocess_help_and_devices():
     assert r.returncode == 0 and "--output" in r.stdout and r.stderr == ""
     r = _cli("devices")
     assert r.returncode == 0, r.stderr
-    assert r.stdout.startswith("* ") and len(r.stdout.splitlines()) >= 2
+    # one device line marked default (not necessarily the first: PYOPENCL_CTX may pick another)
+    lines = r.stdout.splitlines()
+    assert sum(ln.startswith("* ") and ":" in ln[:8] for ln in lines) == 1 and len(lines) >= 2, r.stdout
