@@ -64,9 +64,20 @@ def test_every_mode_and_method_renders_finite_non_negative(scene_renderer, sampl
 # visibility; what remains is the SG fit of each texel's lobes (a vMF for the Lambert lobe,
 # which sends ~10% of its peak toward the horizon and 1% backwards, §2.4), the SG receiver
 # integrals (§5.3c, §5.4c) and light reaching receivers coplanar with, or close behind, a lit
-# reflector (§8.3): the knot's tubes face each other at close range.
+# reflector (§8.3).
+# mesh_torus_knot (1.141) is all coplanar leak on its lit floor (bench/vpl_convergence.py):
+# the floor's pixels carry +14.6% of the VPL image and every other receiver -0.5% (the knot's own
+# tubes 0.99), and the floor alone under the same light gives a VSGL image of 3.4% of its direct
+# light on exactly those pixels (+15.1% of the knot's VPL image) where the VPL image is exactly 0:
+# coplanar texels exchange no light, but a finest-level VSGL spreads its texel over a Gaussian of
+# variance A_p/12 (§3.5) that §5.1 places on a sphere around the receiver, half above the
+# receiver's horizon, and toward there (at and below its own horizon) the vMF Lambert lobe still
+# emits e^-2.29 = 10% of its peak (§2.4), where a clamped cosine emits nothing. The leak is
+# scale-free (3.1%, 3.4%, 3.6% of the floor's direct light at RSM 16, 32, 64), so no VSGL count or
+# RSM resolution removes it: the knot's ratio is 1.25, 1.14, 1.12, 1.10 at RSM 16, 32, 64, 128
+# (bound 0.17). A property of the VSGL model, not a bug.
 ENERGY_BOUND = {"cornell_glossy": 0.10, "flashlight": 0.06, "diffuse_only": 0.06, "point_room": 0.06,
-                "sun_room": 0.12, "mesh_torus_knot": 0.20}
+                "sun_room": 0.12, "mesh_torus_knot": 0.17}
 # mirror_floor (roughness 0.02) and caustic_ring (0.07): each VPL's lobe, and the mirror
 # receiver's, is far narrower than a pixel, so the VPL image's energy swings 0.7x-3.5x with the
 # pixel and RSM resolution (measured) -- the VPL spikes VSGLs exist to remove. VPLs are no
