@@ -78,30 +78,101 @@ def test_every_mode_and_method_renders_finite_non_negative(scene_renderer, sampl
 # (bound 0.17). A property of the VSGL model, not a bug.
 ENERGY_BOUND = {"cornell_glossy": 0.10, "flashlight": 0.06, "diffuse_only": 0.06, "point_room": 0.06,
                 "sun_room": 0.12, "mesh_torus_knot": 0.17}
-# mirror_floor (roughness 0.02) and caustic_ring (0.07): each VPL's lobe, and the mirror
-# receiver's, is far narrower than a pixel, so the VPL image's energy swings 0.7x-3.5x with the
-# pixel and RSM resolution (measured) -- the VPL spikes VSGLs exist to remove. VPLs are no
-# reference there; the path-traced reference is.
-SHARP = {"mirror_floor", "caustic_ring"}
+# mirror_floor (roughness 0.02, alpha 4e-4) and caustic_ring (0.07, alpha 4.9e-3): each VPL's
+# near-mirror lobe lights a spot, and the mirror receiver shows each VPL as a highlight, far
+# smaller than a pixel, so the pixel-centre samples of the VPL image hit or miss them by chance:
+# its energy ranges from 0.16x to 4.2x the VSGL image's over 32^2-4096^2 pixels and RSM 8-256,
+# where the VSGL image's moves by < 2% with the pixels from 64^2 up (bench/vpl_convergence.py). Both
+# methods are linear in a material's k_s (the RSM's specular flux and the receiver's glossy term;
+# a finest-level VSGL sits on its texel whatever the weights), so the image splits exactly into
+# the part the sharp material's k_s carries, image - image(k_s = 0), and the rest,
+# image(k_s = 0). Each scene is held to the part whose VPL image converges at CI cost, in
+# indirect_diffuse (the k_s = 0 scenes have no other AOV), to [low, high]:
+# - caustic_ring, the specular part (the caustic on the floor, all of it the gold's lobes): its
+#   VPL spots span pixels at 512^2 with RSM 16, and the 64^2 VSGL image over the 8x8-box-filtered
+#   VPL image is 1.046, within [0.94, 1.06]; the VPL image itself moves by 2.5% beyond 512^2 (the
+#   ratio is 1.04 at 1024^2, 1.02 at 2048^2 and at 4096^2 samples). As the VSGL count grows it goes
+#   0.27, 0.29, 0.57, 1.05 (4, 16, 64, all 256 VSGLs): coarse VSGLs average the concave ring's
+#   mirror lobes into wide ones that send most of the caustic elsewhere. The k_s = 0 rest is the
+#   floor's coplanar leak (as mesh_torus_knot's): VSGL 23x a VPL image that only the ring's 3%
+#   diffuse albedo feeds. indirect_glossy (the ring reflecting the floor's VPLs at contact range)
+#   converges only beyond 2048^2 and differs in the near field (§8.3): 1.38 at RSM 16, 0.76 at 32.
+# - mirror_floor, the k_s = 0 rest at 32^2, RSM 32: 1.347, within [1, 1.40]. The excess is the
+#   coplanar leak of the lit back wall and floor (alone they show 0.0033 of VSGL light where their
+#   VPL image is 0; the scene's excess is 0.0030), and a leak only adds light: a ratio below 1 is
+#   an error, as is a lost factor 2 of the diffuse lobes (0.67). The specular part's VPL image has
+#   not converged at 4096^2 (the floor's lobes light spots ~1e-3 wide): with 8192^2 samples (4x4
+#   offsets of 2048^2, 6-8 min) it settles to about +-5%, and VSGL/VPL is 1.04 (RSM 16) and 1.02
+#   (RSM 32) for the specular part of indirect_diffuse, 0.98 and 1.03 for indirect_glossy --
+#   stated, not tested.
+# scene: (material whose k_s splits the image, part held, pixels, VPL pixels, RSM, bounds)
+SHARP = {"caustic_ring": ("gold", "specular", 64, 512, 16, (0.94, 1.06)),
+         "mirror_floor": ("mirror_floor", "rest", 32, 32, 32, (1.0, 1.40))}
+
+
+def _without_specular(d, material):
+    d = copy.deepcopy(d)
+    d["materials"][material]["specular"] = [0.0, 0.0, 0.0]
+    return d
+
+
+def _box(img, k):
+    """img averaged over k x k pixel blocks (the energy is unchanged)."""
+    h, w, c = img.shape
+    return img.reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
+
+
+def _energy_and_error(vpl, images):
+    m = vpl.mean()
+    return {k: (img.sum() / vpl.sum(), np.sqrt(np.mean((img - vpl) ** 2)) / m) for k, img in images.items()}
+
+
+def _sharp_part(sid):
+    """The SHARP scene's part (k_s split) for the VPL image and for the VSGL image at 16 VSGLs and
+    at every texel: ({count: (energy ratio, rmse / mean)}, all-texel count)."""
+    material, part, res, vpl_res, rsm, _ = SHARP[sid]
+    d = _small(SCENE_FILES[SCENE_IDS.index(sid)], res)
+    counts = (16, rsm * rsm * 6)
+    aov = "indirect_diffuse"
+
+    def images(d):
+        """VSGL images at res^2, the VPL image at vpl_res^2 box-filtered to res^2."""
+        out = {}
+        for n in {res, vpl_res}:
+            d["camera"]["resolution"] = [n, n]
+            with vsgl_cl.Renderer(d, rsm_resolution=rsm) as r:
+                if n == res:
+                    out.update({c: r.render("vsgl", vsgl_sampling="mip", vsgl_count=c).aovs[aov] for c in counts})
+                if n == vpl_res:
+                    out["vpl"] = _box(r.render("vpl").aovs[aov].astype(np.float64), vpl_res // res)
+        return {k: v.astype(np.float64) for k, v in out.items()}
+
+    imgs = rest = images(_without_specular(d, material))
+    if part == "specular":
+        full = images(d)
+        imgs = {k: full[k] - rest[k] for k in full}
+    return _energy_and_error(imgs.pop("vpl"), imgs), counts[-1]
 
 
 def test_vsgl_image_tends_to_the_vpl_image(scene_renderer):
     sid, r = scene_renderer
     if sid in SHARP:
-        pytest.skip(f"{sid}: the VPL image of near-mirror lobes is not converged at any CI resolution")
-    vpl = r.render("vpl").aovs["indirect"].astype(np.float64)
-    m = vpl.mean()
-    err = {}
-    for count in (16, RSM * RSM * 6):
-        img = r.render("vsgl", vsgl_sampling="mip", vsgl_count=count).aovs["indirect"].astype(np.float64)
-        err[count] = (img.sum() / vpl.sum(), np.sqrt(np.mean((img - vpl) ** 2)) / m)
-    energy, rmse = err[RSM * RSM * 6]
-    assert abs(energy - 1) <= ENERGY_BOUND[sid], f"{sid}: energy ratio {energy:.3f}"
-    assert rmse <= err[16][1] + 1e-3, f"{sid}: error grew with the VSGL count {err}"
+        err, n = _sharp_part(sid)
+        low, high = SHARP[sid][-1]
+        what = f"{sid} ({SHARP[sid][1]} part of {SHARP[sid][0]}'s k_s)"
+    else:
+        vpl = r.render("vpl").aovs["indirect"].astype(np.float64)
+        n = RSM * RSM * 6
+        err = _energy_and_error(vpl, {c: r.render("vsgl", vsgl_sampling="mip", vsgl_count=c).aovs["indirect"]
+                                      .astype(np.float64) for c in (16, n)})
+        low, high, what = 1 - ENERGY_BOUND[sid], 1 + ENERGY_BOUND[sid], sid
+    energy, rmse = err[n]
+    assert low <= energy <= high, f"{what}: energy ratio {energy:.3f} outside [{low:.2f}, {high:.2f}]"
+    assert rmse <= err[16][1] + 1e-3, f"{what}: error grew with the VSGL count {err}"
 
 
 def test_every_shipped_scene_has_an_energy_bound():
-    assert set(ENERGY_BOUND) | SHARP == set(SCENE_IDS)
+    assert set(ENERGY_BOUND) | set(SHARP) == set(SCENE_IDS) and not set(ENERGY_BOUND) & set(SHARP)
 
 
 @pytest.mark.parametrize("method", ["direct", "vpl", "vsgl"])
