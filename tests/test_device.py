@@ -83,3 +83,28 @@ def test_frame_timings_come_from_profiling_events():
         assert f.timings[stage] > 0
     assert f.timings["total"] >= f.timings["sg_shading"]
     assert np.isfinite(list(f.timings.values())).all()
+
+
+def test_local_size_divides_the_launch_and_respects_the_device():
+    from vsgl_cl import sgmath
+
+    rt = sgmath.runtime()
+    k = rt.kernel("sg_shading", "sg_shade")
+    cap = k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, rt.device)
+    for g, want in ((6400, 64), (96, 32), (7, 1), (1, 1), (1 << 20, 64)):
+        (ls,) = rt.local_size(k, (g,))
+        assert g % ls == 0 and ls <= cap and ls & (ls - 1) == 0
+        if rt.device.type & cl.device_type.CPU and cap >= 64:
+            assert ls == want, (g, ls)
+
+
+def test_vsgl_render_at_320_squared():
+    """PoCL's own work-group size choice made sg_shade segfault from ~300^2 pixels on (every
+    shipped scene, both PoCLs); Runtime.run now chooses it. The whole process would crash here."""
+    import json
+
+    d = json.load(open(os.path.join(os.path.dirname(__file__), "..", "scenes", "diffuse_only.json")))
+    d["camera"]["resolution"] = [320, 320]
+    with vsgl_cl.Renderer(d, rsm_resolution=8) as r:
+        f = r.render("vsgl", vsgl_count=16)
+    assert f.image.shape == (320, 320, 3) and np.isfinite(f.image).all() and f.image.mean() > 0

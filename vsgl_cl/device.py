@@ -202,8 +202,24 @@ class Runtime:
             self._kernel_info[id(k)] = (program, name, dict(key[2]))
         return self._kernels[key]
 
+    def local_size(self, kernel, global_size):
+        """The work-group size for a 1-D launch of `global_size` work-items: the largest power of
+        two dividing it, up to the kernel's maximum on this device and 64 (CPUs) or 256 (GPUs).
+        Left to the driver, PoCL picks work-groups so large that sg_shade crashed (segfault) from
+        ~300^2 pixels on; every explicit size from 16 to 1600 worked (measured)."""
+        cap = min(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device),
+                  64 if self.device.type & cl.device_type.CPU else 256)
+        g = int(global_size[0])
+        ls = 1
+        while ls * 2 <= cap and g % (ls * 2) == 0:
+            ls *= 2
+        return (ls,)
+
     def run(self, stage: str, kernel, global_size, local_size, *args):
-        """Enqueue `kernel` and remember its event under `stage` for the frame's timings."""
+        """Enqueue `kernel` and remember its event under `stage` for the frame's timings. A 1-D
+        launch without a local size gets `local_size()`."""
+        if local_size is None and len(global_size) == 1:
+            local_size = self.local_size(kernel, global_size)
         try:
             ev = kernel(self.queue, global_size, local_size, *args)
         except cl.MemoryError as e:
