@@ -38,6 +38,7 @@ BAD_OPTIONS = [
     (["--vsgls", "many"], "--vsgls"), (["--method", "radiosity"], "--method"), (["--sampling", "random"], "--sampling"),
     (["--diffuse", "lambert"], "--diffuse"), (["--glossy", "phong"], "--glossy"), (["--spp", "0"], "--spp"),
     (["--seed", "-1"], "--seed"), (["--effects", "some"], "--effects"), (["-o", "out.txt"], "--output"),
+    (["--reference-strategy", "bdpt"], "--reference-strategy"),
     (["--device", "99:9"], "device"), (["--bogus"], "bogus"),
 ]
 
@@ -59,7 +60,9 @@ def test_at_least_thirty_refusals():
 def test_renderer_options_are_validated():
     for opts, name in [({"rsm_resolution": 3}, "rsm_resolution"), ({"vsgl_count": 0}, "vsgl_count"),
                        ({"vsgl_sampling": "x"}, "vsgl_sampling"), ({"fast_math": 1}, "fast_math"),
-                       ({"no_such_option": 1}, "no_such_option"), ({"vpl_count": -5}, "vpl_count")]:
+                       ({"no_such_option": 1}, "no_such_option"), ({"vpl_count": -5}, "vpl_count"),
+                       ({"reference_strategy": "bdpt"}, "reference_strategy"),
+                       ({"reference_light_paths": 0}, "reference_light_paths")]:
         with pytest.raises(ValueError, match=name):
             vsgl_cl.Renderer(MINIMAL_SCENE, **opts)
     with vsgl_cl.Renderer(MINIMAL_SCENE) as r:

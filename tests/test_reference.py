@@ -530,3 +530,23 @@ def test_mirror_plate_caustic_converges(roughness):
         rms = lambda a: np.sqrt(np.mean((a / want - 1) ** 2))
         assert rms(dc) > 10 * rms(dif), (rms(dc), rms(dif))
         assert np.sqrt(np.mean(ec ** 2)) > 2 * np.sqrt(np.mean(err ** 2))
+
+
+@pytest.mark.parametrize("strategy, paths", [("camera", None), ("light", 3), ("mis", 5)])
+def test_renderer_options_choose_the_strategy(strategy, paths):
+    """Renderer(reference_strategy=..., reference_light_paths=...) renders exactly what
+    render_reference(strategy=..., light_paths=...) does (same seed), and the choice matters."""
+    import json
+    import os
+
+    d = json.load(open(os.path.join(os.path.dirname(__file__), "..", "scenes", "mirror_floor.json")))
+    d["camera"]["resolution"] = [16, 16]
+    with vsgl_cl.Renderer(d, rsm_resolution=8, reference_spp=4, reference_strategy=strategy,
+                          reference_light_paths=paths) as r:
+        f = r.render("reference")
+        gb = raycast.render_gbuffer(r.scene, r.tracer)
+        want = reference.render_reference(r, r.scene, gb, 4, seed=0, strategy=strategy, light_paths=paths)
+        other = reference.render_reference(r, r.scene, gb, 4, seed=0, strategy="camera" if strategy != "camera" else "mis")
+    for k in ("indirect_diffuse", "indirect_glossy", "indirect_stderr"):
+        np.testing.assert_array_equal(f.aovs[k], want[k], err_msg=k)
+    assert not np.array_equal(want["indirect_diffuse"], other["indirect_diffuse"])

@@ -227,6 +227,8 @@ BAD = [
     ("render-fast-math-int", setp(("render",), {"fast_math": 1}), "render.fast_math:"),
     ("render-seed-negative", setp(("render",), {"seed": -1}), "render.seed:"),
     ("render-spp-nan", setp(("render",), {"reference_spp": NAN}), "render.reference_spp:"),
+    ("render-strategy-enum", setp(("render",), {"reference_strategy": "bdpt"}), "render.reference_strategy:"),
+    ("render-light-paths-0", setp(("render",), {"reference_light_paths": 0}), "render.reference_light_paths:"),
     # --- animation
     ("animation-not-object", setp(("animation",), [1, 2]), "animation:"),
     ("animation-missing-frames", setp(("animation",), {"path": [[0, 2, 0]]}), "animation.frames:"),

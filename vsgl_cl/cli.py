@@ -12,6 +12,7 @@ from .scene import DIFFUSE_METHODS, GLOSSY_METHODS, SAMPLING_MODES, SceneError, 
 # render option -> the command-line flag that sets it (so errors name what the user typed)
 _FLAGS = {"rsm_resolution": "--rsm", "vsgl_count": "--vsgls", "vsgl_sampling": "--sampling",
           "diffuse_method": "--diffuse", "glossy_method": "--glossy", "reference_spp": "--spp",
+          "reference_strategy": "--reference-strategy",
           "seed": "--seed", "fast_math": "--fast-math", "effects": "--effects"}
 
 
@@ -55,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--diffuse", choices=DIFFUSE_METHODS, default=None, help="SG diffuse method")
     r.add_argument("--glossy", choices=GLOSSY_METHODS, default=None, help="SG glossy method")
     r.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel")
+    r.add_argument("--reference-strategy", choices=("mis", "camera", "light"), default=None,
+                   help="the reference's estimator: camera + lit points + light tracing by MIS (default), or "
+                        "the camera strategy alone, or light tracing for near-mirror lobes with the camera strategy")
     r.add_argument("--seed", type=int, default=None, help="random seed")
     r.add_argument("--fast-math", action="store_true", default=None, help="build with -cl-fast-relaxed-math")
     r.add_argument("--effects", choices=("auto", "all"), default=None, help="specialise kernels to the scene (auto) or not")
@@ -109,6 +113,7 @@ def _render(a) -> int:
         raise ValueError(f"--output: {out!r} is a folder")
     opts = {"rsm_resolution": a.rsm, "vsgl_count": a.vsgls, "vsgl_sampling": a.sampling,
             "diffuse_method": a.diffuse, "glossy_method": a.glossy, "reference_spp": a.spp,
+            "reference_strategy": a.reference_strategy,
             "seed": a.seed, "fast_math": a.fast_math, "effects": a.effects}
     opts = {k: v for k, v in opts.items() if v is not None}
     for k, v in opts.items():   # check here, before a device is opened, and name the flag

@@ -21,8 +21,8 @@ class Renderer:
 
     Options (each may also come from the scene's `render` block; see SCENE_FORMAT.md):
     method, rsm_resolution, vsgl_count, vsgl_sampling, diffuse_method, glossy_method, vpl_count,
-    vpl_footprint, reference_spp, seed, fast_math, effects. Invalid options raise ValueError naming
-    the option."""
+    vpl_footprint, reference_spp, reference_strategy, reference_light_paths, seed, fast_math,
+    effects. Invalid options raise ValueError naming the option."""
 
     def __init__(self, scene, device=None, **options):
         self.scene: Scene = load_scene(scene)
@@ -71,7 +71,8 @@ class Renderer:
 
             t2 = time.perf_counter()
             res = reference.render_reference(self, scene, gbuf, opts["reference_spp"], seed=opts["seed"] + (frame or 0),
-                                             progress=progress)
+                                             progress=progress, strategy=opts["reference_strategy"],
+                                             light_paths=opts["reference_light_paths"])
             timings["reference"] = (time.perf_counter() - t2) * 1e3
             ran.append("reference")
             ref_err = res["indirect_stderr"]

@@ -22,6 +22,7 @@ SAMPLING_MODES = ("mip", "fis", "modified_fis", "two")
 DIFFUSE_METHODS = ("accurate", "sg_cosine")
 GLOSSY_METHODS = ("ndf_filtering", "asg")
 EFFECTS_MODES = ("auto", "all")
+REFERENCE_STRATEGIES = ("mis", "camera", "light")   # vsgl_cl.reference.STRATEGIES
 
 
 class SceneError(ValueError):
@@ -265,6 +266,10 @@ def validate_options(opts: Mapping[str, Any], path: str = "render", error=SceneE
                 v = _int(v, p, 1, 1 << 24)
             elif k == "reference_spp":
                 v = _int(v, p, 1, 1 << 20)
+            elif k == "reference_light_paths":
+                v = _int(v, p, 1, 1 << 24)
+            elif k == "reference_strategy":
+                v = _enum(v, p, REFERENCE_STRATEGIES)
             elif k == "seed":
                 v = _int(v, p, 0, 2 ** 32 - 1)
             elif k in ("fast_math", "vpl_footprint"):
@@ -297,6 +302,8 @@ DEFAULT_OPTIONS = {
     "vpl_count": None,   # None: every RSM texel is a VPL; N: an importance-sampled subset
     "vpl_footprint": True,   # VPLs as discs of their texel's footprint (False: raw 1/d^2 sum)
     "reference_spp": 256,
+    "reference_strategy": "mis",   # reference.py: camera + lit points + light tracing (or one alone)
+    "reference_light_paths": None,   # light paths per sample; None: 2 per valid pixel
     "seed": 0,
     "fast_math": False,
     "effects": "auto",
