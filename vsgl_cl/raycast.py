@@ -6,6 +6,7 @@ All arrays are float32 at the boundary. Images are (H, W, ...) with row 0 at the
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -185,17 +186,26 @@ def onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 # --------------------------------------------------------------------------- camera
 def camera_rays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
-    """Primary rays through pixel centres -> origins, unit directions (H*W, 3) float64."""
+    """Primary rays through pixel centres -> origins, unit directions (H*W, 3) float64 (read-only:
+    cached per camera, since every frame of a still camera traces the same rays)."""
     cam = scene.camera
-    w, h = cam.width, cam.height
-    th = math.tan(math.radians(cam.fov_y_deg) / 2)
+    d = _camera_dirs(tuple(cam.position), tuple(cam.forward), tuple(cam.right), tuple(cam.up), cam.fov_y_deg,
+                     cam.width, cam.height)
+    return np.broadcast_to(cam.position, d.shape), d
+
+
+@functools.lru_cache(maxsize=16)
+def _camera_dirs(position, forward, right, up, fov_y_deg, w, h):
+    forward, right, up = (np.asarray(a, np.float64) for a in (forward, right, up))
+    th = math.tan(math.radians(fov_y_deg) / 2)
     tw = th * w / h
     x = ((np.arange(w) + 0.5) / w * 2 - 1) * tw
     y = (1 - (np.arange(h) + 0.5) / h * 2) * th
     xx, yy = np.meshgrid(x, y)
-    d = cam.forward + xx[..., None] * cam.right + yy[..., None] * cam.up
+    d = forward + xx[..., None] * right + yy[..., None] * up
     d = (d / np.linalg.norm(d, axis=-1, keepdims=True)).reshape(-1, 3)
-    return np.broadcast_to(cam.position, d.shape), d
+    d.setflags(write=False)
+    return d
 
 
 def render_gbuffer(scene: Scene, tracer: Tracer) -> GBuffer:
@@ -225,7 +235,15 @@ def _rect_solid_angle(u0, u1, v0, v1):
 
 
 def _perspective_texels(axis, right, up, tan_half, n):
-    """Unit directions (N*N,3) through texel centres and their exact solid angles (N*N,)."""
+    """Unit directions (N*N,3) through texel centres and their exact solid angles (N*N,); both
+    read-only, cached per frame and resolution (every frame of a still light reuses them)."""
+    return _texels(tuple(np.asarray(axis, float)), tuple(np.asarray(right, float)), tuple(np.asarray(up, float)),
+                   float(tan_half), int(n))
+
+
+@functools.lru_cache(maxsize=64)
+def _texels(axis, right, up, tan_half, n):
+    axis, right, up = (np.asarray(a, np.float64) for a in (axis, right, up))
     edges = np.linspace(-tan_half, tan_half, n + 1)
     c = 0.5 * (edges[1:] + edges[:-1])
     uu, vv = np.meshgrid(c, c[::-1])   # row 0 at the top (largest v)
@@ -233,7 +251,10 @@ def _perspective_texels(axis, right, up, tan_half, n):
     d = d / np.linalg.norm(d, axis=-1, keepdims=True)
     u0, v1 = np.meshgrid(edges[:-1], edges[::-1][:-1])
     u1, v0 = np.meshgrid(edges[1:], edges[::-1][1:])
-    return d.reshape(-1, 3), _rect_solid_angle(u0, u1, v0, v1).reshape(-1)
+    d, dw = d.reshape(-1, 3), _rect_solid_angle(u0, u1, v0, v1).reshape(-1)
+    d.setflags(write=False)
+    dw.setflags(write=False)
+    return d, dw
 
 
 def spot_falloff(cos_theta, cutoff_deg, beam_deg):
