@@ -7,7 +7,8 @@ import argparse
 import os
 import sys
 
-from .scene import DIFFUSE_METHODS, GLOSSY_METHODS, SAMPLING_MODES, SceneError, validate_options
+from .scene import (DIFFUSE_METHODS, GLOSSY_METHODS, REFERENCE_STRATEGIES, SAMPLING_MODES, SceneError,
+                    validate_options)
 
 # render option -> the command-line flag that sets it (so errors name what the user typed)
 _FLAGS = {"rsm_resolution": "--rsm", "vsgl_count": "--vsgls", "vsgl_sampling": "--sampling",
@@ -56,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--diffuse", choices=DIFFUSE_METHODS, default=None, help="SG diffuse method")
     r.add_argument("--glossy", choices=GLOSSY_METHODS, default=None, help="SG glossy method")
     r.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel")
-    r.add_argument("--reference-strategy", choices=("mis", "camera", "light"), default=None,
+    r.add_argument("--reference-strategy", choices=REFERENCE_STRATEGIES, default=None,
                    help="the reference's estimator: camera + lit points + light tracing by MIS (default), or "
                         "the camera strategy alone, or light tracing for near-mirror lobes with the camera strategy")
     r.add_argument("--seed", type=int, default=None, help="random seed")

@@ -109,7 +109,7 @@ import numpy as np
 from tqdm import tqdm
 
 from . import direct, raycast
-from .scene import DirectionalLight, SpotLight
+from .scene import REFERENCE_STRATEGIES, DirectionalLight, SpotLight
 
 # Specular terms of materials with GGX alpha below this are weighted analytically in float64
 # (module docstring): at alpha = 2^-6 the float32 half vector's rounding changes D by
@@ -129,7 +129,7 @@ COVERAGE_SUBPIXELS = 8
 # "The same surface as the pixel centre": same material, shading normals within 30 degrees, and
 # within one pixel footprint of the centre's tangent plane.
 SAME_SURFACE_COS = math.cos(math.radians(30.0))
-STRATEGIES = ("mis", "camera", "light")
+STRATEGIES = REFERENCE_STRATEGIES
 # The strategies "mis" combines: C (camera), A (lit points), L (light tracing); module docstring.
 MIS_STRATEGIES = "CAL"
 # Rays traced per batch when `batch` is None: two Embree chunks (raycast._CHUNK), one per thread,

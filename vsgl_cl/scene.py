@@ -22,7 +22,7 @@ SAMPLING_MODES = ("mip", "fis", "modified_fis", "two")
 DIFFUSE_METHODS = ("accurate", "sg_cosine")
 GLOSSY_METHODS = ("ndf_filtering", "asg")
 EFFECTS_MODES = ("auto", "all")
-REFERENCE_STRATEGIES = ("mis", "camera", "light")   # vsgl_cl.reference.STRATEGIES
+REFERENCE_STRATEGIES = ("mis", "camera", "light")   # vsgl_cl.reference's estimators
 
 
 class SceneError(ValueError):
