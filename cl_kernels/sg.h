@@ -7,7 +7,7 @@
 #include "ggx.h"
 
 /* Cap on every sharpness: products lam1*lam2 and squared lengths stay below ~2^82 and their
-   inverses squared above FLT_MIN (VSGL_MATH.md §1.9). sg_product (hence sg_incoming's lobe) and
+   inverses squared above FLT_MIN (VSGL_MATH.md §1.9). sg_product (hence each VSGL lobe at shading) and
    the Iwasaki approximation clamp their sharpnesses to it; every single-lobe function is written
    so that any lam up to FLT_MAX is exact without a clamp. */
 #define SG_LAMBDA_MAX 2199023255552.0f                /* 2^41 */
@@ -206,10 +206,6 @@ inline sg_light sg_incoming_lobe(sg_position p, float3 xi_v, float lam_v, real3 
     rmask tiny = log_a < -80.0f;
     if (RANY(tiny)) s.amp = pm_select(s.amp, pm_exp(log_a + log(p.scale)), tiny);
     return s;
-}
-
-inline sg_light sg_incoming(float3 mu, float var, float3 xi_v, float lam_v, real3 x, real3 fallback) {
-    return sg_incoming_lobe(sg_position_of(mu, var, x), xi_v, lam_v, fallback);
 }
 
 /* Shading frame of a receiver: e1 along the view's azimuth, e2 = n x e1; wz = n.v, wxy = |v_xy|;

@@ -24,9 +24,8 @@ from vsgl_cl import VSGLSet, cli, kernel_bench as kb, sgmath
 #               scale = inv_v * const 1                                                     = 20
 #   sg_incoming_lobe  -xi_v 1 + sg_product 45 + exp * scale 2; the rare `if (RANY(tiny))`
 #               rescue (§7 #18) is not counted                                              = 48
-#   sg_incoming = sg_position_of + sg_incoming_lobe                                         = 68
 HAND = {"r3_dot": 5, "r3_cross": 9, "r3_normalize_or": 13, "sg_expm1_over_x": 3, "sg_integral": 6,
-        "sg_product": 45, "sg_position_of": 20, "sg_incoming_lobe": 48, "sg_incoming": 68}
+        "sg_product": 45, "sg_position_of": 20, "sg_incoming_lobe": 48}
 
 
 @pytest.fixture(scope="module")

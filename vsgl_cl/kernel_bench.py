@@ -486,7 +486,7 @@ def shading_op_counts(defines: dict | None = None) -> dict:
     # implementation's, so both builds of the same source do the same number of flops.
     text = re.sub(r"\bpm_(\w+)\s*\(", lambda m: PM_BUILTIN[m.group(1)] + "(", text)
     oc = OpCounter(text, macros)
-    fns = ["r3_dot", "r3_cross", "r3_normalize_or", "sg_expm1_over_x", "sg_integral", "sg_product", "sg_incoming", "sg_position_of",
+    fns = ["r3_dot", "r3_cross", "r3_normalize_or", "sg_expm1_over_x", "sg_integral", "sg_product", "sg_position_of",
            "sg_incoming_lobe",
            "sg_hemi_factor", "vmf_hemisphere_fraction", "sg_cosine_bounds",
            "sg_clamped_cosine_accurate" if d["DIFFUSE_METHOD"] == 0 else "sg_clamped_cosine_cheap"]
@@ -912,7 +912,7 @@ def _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs):
             var = rec[act, 0, 3][None, :]
             xv = tuple(rec[act, j, i][None, :] for i in range(3))
             lv = rec[act, j, 3][None, :]
-            # §5.1 incoming SG (sg.h sg_incoming + sg_product)
+            # §5.1 incoming SG (sg.h sg_position_of, sg_incoming_lobe + sg_product)
             dv = tuple(mu[i] - X[i] for i in range(3))
             d2 = dot(dv, dv)
             dist = np.sqrt(d2)

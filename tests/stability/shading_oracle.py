@@ -210,7 +210,7 @@ def glossy_asg(f, alpha, xi, lam, separable=False, factors=False, cos_floor=0.0,
 
 
 # Where |u|^2 = lam_in^2 is not a normal float32 (lam_in <= sqrt(FLT_MIN) ~ 1.08e-19) the device takes
-# the receiver normal as the product's axis (§7 #5 "any unit axis", sg.h sg_incoming's fallback); the
+# the receiver normal as the product's axis (§7 #5 "any unit axis", sg.h sg_incoming_lobe's fallback); the
 # ASG path's w* falls back to the mirror axis the same way (r3_normalize_or).
 AXIS_FALLBACK_LAM = float(np.sqrt(np.float64(FLT_MIN)))
 
