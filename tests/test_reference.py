@@ -537,7 +537,6 @@ def test_renderer_options_choose_the_strategy(strategy, paths):
     """Renderer(reference_strategy=..., reference_light_paths=...) renders exactly what
     render_reference(strategy=..., light_paths=...) does (same seed), and the choice matters."""
     import json
-    import os
 
     d = json.load(open(os.path.join(os.path.dirname(__file__), "..", "scenes", "mirror_floor.json")))
     d["camera"]["resolution"] = [16, 16]

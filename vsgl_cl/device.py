@@ -161,6 +161,7 @@ class Runtime:
         self._programs = {}
         self._kernels = {}
         self._kernel_info = {}
+        self._wg_cap = {}      # kernel -> largest work-group size local_size() uses
         self.events = []       # (stage, event) since the last collect_timings()
         self.launches = []     # (stage, program, kernel name, defines) of every enqueue, for tests
         self.allocations = []  # bytes of every device buffer allocated, for tests
@@ -207,8 +208,11 @@ class Runtime:
         two dividing it, up to the kernel's maximum on this device and 64 (CPUs) or 256 (GPUs).
         Left to the driver, PoCL picks work-groups so large that sg_shade crashed (segfault) from
         ~300^2 pixels on; every explicit size from 16 to 1600 worked (measured)."""
-        cap = min(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device),
-                  64 if self.device.type & cl.device_type.CPU else 256)
+        cap = self._wg_cap.get(kernel)
+        if cap is None:   # a property of the kernel on this device: queried once
+            cap = min(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device),
+                      64 if self.device.type & cl.device_type.CPU else 256)
+            self._wg_cap[kernel] = cap
         g = int(global_size[0])
         ls = 1
         while ls * 2 <= cap and g % (ls * 2) == 0:
