@@ -6,7 +6,11 @@ between them, seen through a few pixels: one-bounce light then reaches a camera 
 the other plate, whose outgoing radiance toward x is its direct light, with visibility 1. The
 quadratures are Gauss-Legendre over the other plate's area:
     L(x) = int f(x; wi, v) L_y(y -> x) cos_x cos_y / r^2 dA_y,
-    L_y  = f(y) I cos_l / r_l^2   (rho/pi for a diffuse plate)."""
+    L_y  = f(y) I cos_l / r_l^2   (rho/pi for a diffuse plate).
+The reference estimates each pixel's footprint average (reference.py, "What is estimated"): the
+mean of L(x(s) -> v(s)) over uniform image-plane points s of the pixel, x(s) the camera ray's
+hit. The oracles take that mean by tensor Gauss-Legendre over the pixel (_footprint_mean); in
+these scenes every pixel lies wholly on one plate, so its coverage is 1."""
 import dataclasses
 import os
 
@@ -58,6 +62,35 @@ def _ceiling_radiance(Y, rho, light, intensity):
     return np.asarray(rho) / np.pi * (intensity * np.clip(-dl[:, 1], 0, None) / rl ** 3)[:, None]
 
 
+def _pixel_nodes(r, order, plane_y, half):
+    """Tensor Gauss-Legendre sub-pixel positions (order^2 per pixel) mapped through the camera
+    model of raycast.camera_rays onto the plane y = plane_y: -> (points (P, K, 3), unit
+    directions to the camera (P, K, 3), weights (K,) summing to 1 over the pixel's image-plane
+    square). Asserts every point lies on the plate [-half, half]^2 (the centre's surface)."""
+    cam = r.scene.camera
+    th = np.tan(np.radians(cam.fov_y_deg) / 2)
+    tw = th * cam.width / cam.height
+    g, gw = np.polynomial.legendre.leggauss(order)
+    sx, sy = np.meshgrid(0.5 * (g + 1), 0.5 * (g + 1))
+    row, col = np.divmod(np.arange(cam.height * cam.width), cam.width)
+    cx = ((col[:, None] + sx.ravel()) / cam.width * 2 - 1) * tw
+    cy = (1 - (row[:, None] + sy.ravel()) / cam.height * 2) * th
+    d = cam.forward + cx[..., None] * cam.right + cy[..., None] * cam.up
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    t = (plane_y - cam.position[1]) / d[..., 1]
+    x = cam.position + t[..., None] * d
+    assert np.all(t > 0) and np.all(np.abs(x[..., [0, 2]]) < half)
+    return x, -d, np.outer(0.5 * gw, 0.5 * gw).ravel()
+
+
+def _footprint_mean(r, fn, order, plane_y, half):
+    """Per pixel (P, 3): the footprint average of fn(points (m, 3), unit views (m, 3)) -> (m, 3)
+    over the camera's hits on the plate at y = plane_y (Gauss-Legendre, order^2 nodes a pixel)."""
+    x, v, w = _pixel_nodes(r, order, plane_y, half)
+    val = fn(x.reshape(-1, 3), v.reshape(-1, 3)).reshape(*x.shape[:2], 3)
+    return np.einsum("pkc,k->pc", val, w)
+
+
 def _render(r, gb, spp, seed=0, **kw):
     out = reference.render_reference(r, r.scene, gb, spp, seed=seed, **kw)
     f = lambda k: out[k].reshape(-1, 3).astype(np.float64)
@@ -93,9 +126,13 @@ def test_diffuse_plates_converge_like_one_over_sqrt_spp():
                 LIGHT_1, I_1, cam)
     r, gb, x, _, _ = _setup(d)
     assert np.all(gb.material == 1), "every pixel must see the ceiling"
-    want = _diffuse_expected(x, 160)
-    # The integrand is smooth (r, r_l >= 0.2): Gauss-Legendre converges to rounding.
-    np.testing.assert_allclose(_diffuse_expected(x, 96), want, rtol=1e-9)
+    # The integrand is smooth (r, r_l >= 0.2): Gauss-Legendre converges to rounding, over the
+    # floor (96^2 nodes) and over each pixel (3^2 sub-pixel nodes).
+    np.testing.assert_allclose(_diffuse_expected(x, 160), _diffuse_expected(x, 96), rtol=1e-9)
+    foot = lambda order: _footprint_mean(r, lambda p, v: _diffuse_expected(p, 96), order, 1.0, ROOM_HALF)
+    want = foot(3)
+    np.testing.assert_allclose(foot(2), want, rtol=1e-6)
+    # (A smooth field: the footprint average differs from the centre value by < 0.1% here.)
     ladder = (16, 64, 256, 1024, 4096)
     rms, sem, last = [], [], None
     for spp in ladder:
@@ -164,16 +201,24 @@ def test_glossy_plate_matches_oracle_quadrature(smith):
     kd, ks, rough = np.array([0.06, 0.05, 0.04]), np.array([0.7, 0.6, 0.5]), 0.3
     r, gb, x, n, v = _setup(_glossy_scene(kd, ks, rough, smith))
     assert np.all(gb.material == 0), "every pixel must see the glossy floor"
-    want_s = _glossy_expected(x, n, v, 0 * kd, ks, rough, smith, 64)
-    want_d = _glossy_expected(x, n, v, kd, 0 * ks, rough, smith, 16)
-    if smith == "correlated":   # quadrature converged (lobe ~0.2 wide on the ceiling; panels 0.125)
-        np.testing.assert_allclose(_glossy_expected(x, n, v, 0 * kd, ks, rough, smith, 48), want_s, rtol=1e-4)
+    expect = lambda kd_, ks_, panels, order: _footprint_mean(
+        r, lambda p, w: _glossy_expected(p, np.tile([0.0, 1.0, 0.0], (len(p), 1)), w, kd_, ks_, rough, smith, panels),
+        order, 0.0, HALF_2)
+    want_s = expect(0 * kd, ks, 64, 3)
+    want_d = expect(kd, 0 * ks, 16, 3)
+    if smith == "correlated":   # converged over the ceiling (lobe ~0.2 wide on it; panels 0.125) and the pixel
+        np.testing.assert_allclose(expect(0 * kd, ks, 48, 4), want_s, rtol=3e-4)
     dif, glo, err = _render(r, gb, 16384, seed=7)
     tot, want = dif + glo, want_d + want_s
     # One sample's relative spread is ~1 (the strategy choice alone gives sqrt(p / (1 - p)) for
     # the glossy part): ~0.8% relative standard error per pixel at 16384 spp. So: every pixel
     # within 4 reported standard errors and 3%, and the image means of each AOV within 2%.
     assert np.all(np.abs(tot - want) < 4 * err), (tot / want - 1, err / want)
+    # These 7.5-degree pixels see the highlight's gradient: the pixel-centre values differ from
+    # the footprint average by up to ~4%, which the checks above must tell apart.
+    centre = _glossy_expected(x, n, v, kd, ks, rough, smith, 64)
+    assert np.abs(centre / want - 1).max() > 0.03
+    assert not np.all(np.abs(tot - centre) < 4 * err), (tot / centre - 1, err / centre)
     assert np.all(np.abs(tot / want - 1) < 0.03), tot / want - 1
     assert abs(glo.sum() / want_s.sum() - 1) < 0.02
     assert abs(dif.sum() / want_d.sum() - 1) < 0.02
@@ -191,18 +236,35 @@ def _mirror_expected(x, v, ks, eps):
 
 
 @pytest.mark.parametrize("smith", ["correlated", "separable"])
-def test_near_mirror_reflects_the_mirrored_point(smith):
+def test_near_mirror_reflects_the_mirrored_point(smith, monkeypatch):
     """roughness 0 (alpha = 2^-31, D up to 1.5e18): the specular weight is the analytic G2/G1 = 1
-    path; with rho_d = 0 every sample is a VNDF sample, so the estimate has no noise at all."""
+    path; with rho_d = 0 every sample is a VNDF sample, exact for its camera vertex x: the only
+    noise is the mirrored radiance's spread over the pixel, and none with x at the centre."""
     ks = np.array([0.9, 0.8, 0.7])
     r, gb, x, n, v = _setup(_glossy_scene([0, 0, 0], ks, 0.0, smith))
     assert np.all(gb.material == 0)
-    dif, glo, err = _render(r, gb, 64, seed=3)
+    mirror = lambda p, w: _mirror_expected(p, w, ks, r.tracer.epsilon)
+    want = _footprint_mean(r, mirror, 8, 0.0, HALF_2)
+    np.testing.assert_allclose(_footprint_mean(r, mirror, 6, 0.0, HALF_2), want, rtol=1e-7)
+    spp = 1024
+    dif, glo, err = _render(r, gb, spp, seed=3)
     for a in (dif, glo, err):
         assert np.all(np.isfinite(a)) and np.all(a >= 0)
     assert np.all(dif == 0)
-    # float32 ray directions and positions move the mirrored point by ~1e-6; the direct kernel is
+    assert np.all(np.abs(glo - want) < 4 * err + 1e-4 * want), ((glo - want) / err)
+    # The standard error is the radiance's spread over the pixel (10-46% here) / sqrt(spp); its
+    # estimate from 1024 samples of a bounded spread is within ~2-3% (1 sigma).
+    spread = np.sqrt(_footprint_mean(r, lambda p, w: mirror(p, w) ** 2, 8, 0.0, HALF_2) - want ** 2)
+    assert np.all((err > 0.85 * spread / np.sqrt(spp)) & (err < 1.18 * spread / np.sqrt(spp))), err / spread
+    # The pixel-centre values differ from the footprint average by up to 8%: rejected.
+    assert not np.all(np.abs(glo - mirror(x, v)) < 4 * err)
+    # Every sub-pixel position at the centre: each sample is the mirrored point's value. float32
+    # ray directions and positions move the mirrored point by ~1e-6; the direct kernel is
     # float32 (~1e-6 relative): 1e-4.
+    jittered = reference._Camera.jittered_rays
+    monkeypatch.setattr(reference._Camera, "jittered_rays",
+                        lambda self, flat, u: jittered(self, flat, np.full_like(u, 0.5)))
+    dif, glo, err = _render(r, gb, 64, seed=3)
     np.testing.assert_allclose(glo, _mirror_expected(x, v, ks, r.tracer.epsilon), rtol=1e-4)
     assert np.all(err <= 1e-4 * glo)
 
@@ -219,11 +281,52 @@ def test_near_mirror_with_diffuse_mixture():
         assert np.all(np.isfinite(a)) and np.all(a >= 0)
     p = 0.1 / 0.9
     sigma = np.sqrt(p / (1 - p) / spp)   # ~1.1%
-    ratio = glo / _mirror_expected(x, v, ks, r.tracer.epsilon)
+    ratio = glo / _footprint_mean(r, lambda p, w: _mirror_expected(p, w, ks, r.tracer.epsilon), 8, 0.0, HALF_2)
     assert np.all(np.abs(ratio - 1) < 4.5 * sigma), ratio
     # The diffuse part is the floor's rho_d/pi reflection of the ceiling (oracle quadrature).
-    want_d = _glossy_expected(x, n, v, kd, 0 * ks, 0.0, "correlated", 16)
+    want_d = _footprint_mean(r, lambda p, w: _glossy_expected(p, np.tile([0.0, 1.0, 0.0], (len(p), 1)), w, kd,
+                                                              0 * ks, 0.0, "correlated", 16), 3, 0.0, HALF_2)
     assert abs(dif.sum() / want_d.sum() - 1) < 0.03
+
+
+def test_pixel_whose_surface_the_coverage_rays_miss_keeps_its_centre():
+    """A diffuse strip 1 cm above a diffuse floor, narrower than 1/8 pixel, under one column of
+    pixel centres: the 8 x 8 coverage rays of those pixels all miss it (c = 0), so they cannot be
+    averaged over; they keep the centre's hit with weight 1 (no division by c = 0) and must
+    estimate its value: the strip's one-bounce light from a lit diffuse ceiling (quadrature)."""
+    hz, rho, light, inten = 3.0, np.array([0.6, 0.6, 0.6]), np.array([0.3, 1.0, 0.2]), 2.0
+    cam = {"position": [0, 2, 0], "look_at": [0, 0, 0], "up": [0, 0, -1], "fov_y_deg": 40, "resolution": [8, 8]}
+    th = np.tan(np.radians(20.0))
+    pw = 1.99 * 2 * th / 8                      # pixel width at the strip (y = 0.01)
+    d = {"format": 1, "camera": cam, "materials": {"floor": {"diffuse": [0.5, 0.5, 0.5]}, "strip": {"diffuse": rho.tolist()},
+                                                   "ceiling": {"diffuse": [0.8, 0.8, 0.8]}},
+         "lights": [{"type": "point", "position": light.tolist(), "intensity": [inten] * 3}],
+         "objects": [_quad([-3, 0, -3], [0, 0, 6], [6, 0, 0], "floor"), _quad([-4, hz, -4], [8, 0, 0], [0, 0, 8], "ceiling")]}
+    r0 = vsgl_cl.Renderer(d)
+    c = r0.scene.camera
+    x0 = 1.99 * (3.5 / 8 * 2 - 1) * th * c.right[0]   # column 3's centres, at the strip's height
+    assert abs(c.right[0]) == 1 and c.forward[1] == -1
+    r0.close()
+    hw = pw / 40                                  # < 1/16 pixel: between the coverage rays
+    d["objects"].append(_quad([x0 - hw, 0.01, -1.5], [0, 0, 3], [2 * hw, 0, 0], "strip"))
+    r, gb, x, n, v = _setup(d)
+    on = gb.material.reshape(-1) == 1
+    assert on.sum() == 8 and np.all(gb.material[:, 3] == 1)
+    dif, glo, err = _render(r, gb, 1024, seed=2)
+    for a in (dif, glo, err):
+        assert np.all(np.isfinite(a)) and np.all(a >= 0)
+    # Oracle: int L_ceiling cos_x cos_y / r^2 dA over the ceiling, rho/pi at the strip's centre hit.
+    Y, W = _plate_nodes(4.0, hz, 16)
+    Lc = _ceiling_radiance(Y, [0.8] * 3, light, inten)
+    want = np.array([np.sum((W * (hz - xi[1]) ** 2 / np.sum((Y - xi) ** 2, 1) ** 2)[:, None] * Lc, 0)
+                     for xi in x[on]]) * rho / np.pi
+    Y2, W2 = _plate_nodes(4.0, hz, 12)
+    want2 = np.array([np.sum((W2 * (hz - xi[1]) ** 2 / np.sum((Y2 - xi) ** 2, 1) ** 2)[:, None]
+                             * _ceiling_radiance(Y2, [0.8] * 3, light, inten), 0) for xi in x[on]]) * rho / np.pi
+    np.testing.assert_allclose(want2, want, rtol=1e-6)
+    z = (dif[on] - want) / err[on]
+    assert np.abs(z).max() < 4.5 and np.all(err[on] < 0.04 * want), (z, err[on] / want)   # ~2.9% at 1024 spp
+    assert np.all(dif[~on] > 0)
 
 
 @pytest.mark.parametrize("smith", ["correlated", "separable"])
@@ -474,21 +577,6 @@ def _glossy_plate_radiance(x, roughness, nodes):
     return RHO_3 / np.pi * np.array(out)
 
 
-def _footprint_points(r, k):
-    """World points (16 * k * k, 3) where k x k sub-pixel camera rays hit the floor (y = 0)."""
-    cam = r.scene.camera
-    th = np.tan(np.radians(cam.fov_y_deg) / 2)
-    tw = th * cam.width / cam.height
-    s = (np.arange(k) + 0.5) / k
-    pts = []
-    for row in range(cam.height):
-        for col in range(cam.width):
-            X, Yy = np.meshgrid((col + s) / cam.width * 2 - 1, 1 - (row + s) / cam.height * 2)
-            d = cam.forward + (X.ravel() * tw)[:, None] * cam.right + (Yy.ravel() * th)[:, None] * cam.up
-            pts.append(cam.position + d * (-cam.position[1] / d[:, 1])[:, None])
-    return np.concatenate(pts)
-
-
 @pytest.mark.parametrize("roughness", [0.0, 0.1])
 def test_mirror_plate_caustic_converges(roughness):
     """A small mirror lit by a spot light throws the light's mirror image onto a diffuse floor:
@@ -502,18 +590,20 @@ def test_mirror_plate_caustic_converges(roughness):
     img = LIGHT_3 * np.array([1, -1, 1]) + np.array([0, 2 * PLATE_H, 0])
     on_plate = x + (img - x) * (PLATE_H / img[1])
     assert np.all(np.abs(on_plate[:, [0, 2]]) < 0.2 - 0.03)
-    # The light strategy estimates the average over each pixel's footprint on the floor: with the
+    # The reference estimates the average over each pixel's footprint on the floor: with the
     # image light, it differs from the pixel-centre value by < 0.3% here (a smooth caustic).
-    foot = _image_light_radiance(_footprint_points(r, 8)).reshape(16, 64, 3).mean(1)
-    centre = _image_light_radiance(x)
-    np.testing.assert_allclose(foot, centre, rtol=3e-3)
+    foot = _footprint_mean(r, lambda p, w: _image_light_radiance(p), 8, 0.0, 2.0)
+    np.testing.assert_allclose(_footprint_mean(r, lambda p, w: _image_light_radiance(p), 6, 0.0, 2.0), foot, rtol=1e-7)
+    np.testing.assert_allclose(foot, _image_light_radiance(x), rtol=3e-3)
     if roughness == 0.0:
         want = foot
     else:
-        want = _glossy_plate_radiance(x, roughness, 160)
-        np.testing.assert_allclose(_glossy_plate_radiance(x, roughness, 120), want, rtol=2e-4)
+        glossy = lambda nodes, order: _footprint_mean(r, lambda p, w: _glossy_plate_radiance(p, roughness, nodes),
+                                                      order, 0.0, 2.0)
+        want = glossy(160, 3)
+        np.testing.assert_allclose(glossy(120, 4), want, rtol=3e-4)
         # The blurred image keeps ~all of the energy (G2/G1 ~ 1 at alpha = 0.01).
-        np.testing.assert_allclose(want, centre, rtol=0.02)
+        np.testing.assert_allclose(want, foot, rtol=0.02)
     spp, paths = 64, 8192
     dif, glo, err = _render(r, gb, spp, seed=5, light_paths=paths)
     assert np.all(glo == 0)

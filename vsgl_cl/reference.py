@@ -1,11 +1,15 @@
 """The unbiased one-bounce path-traced reference (EVALUATION.md "Ground truth", VSGL_MATH.md §8).
 
-It estimates, for every camera hit x of the G-buffer (the pixel-centre ray's hit; shading normal
-n, view v), the one-bounce indirect radiance L(x -> v) = int f(x; wi, v) (n.wi) L_d(y -> x) dwi,
-where y is the surface seen from x along wi and L_d(y -> x) is y's direct light (point, spot and
-directional lights, with shadow rays). Paths are x <- y <- light; three sampling strategies
-generate them and are combined by multiple importance sampling.
+It estimates, for every pixel, the average over the pixel's footprint on its centre's surface
+("What is estimated" below) of the one-bounce indirect radiance at camera hits x (shading normal
+n, view v), L(x -> v) = int f(x; wi, v) (n.wi) L_d(y -> x) dwi, where y is the surface seen from
+x along wi and L_d(y -> x) is y's direct light (point, spot and directional lights, with shadow
+rays). Paths are camera <- x <- y <- light; three sampling strategies generate them and are
+combined by multiple importance sampling.
 
+Camera vertex. Each sample of pixel j traces a camera ray through a uniform point of the pixel
+  (the pinhole of raycast.camera_rays); its hit x is kept where it lies on the centre's surface
+  S_j (_Pixels.same_surface) with weight 1 / c_j, else the sample is 0. C and A start from it.
 C, camera (the former estimator, alone before). From x draw wi by a one-sample mixture of
   cosine-weighted hemisphere sampling (probability p = lum(rho_d) / (lum(rho_d) + lum(k_s)),
   lum = mean of RGB) and GGX visible-normal sampling of the half vector h around n for v (Dupuy &
@@ -23,35 +27,47 @@ L, light tracing (BDPT with t = 1). Light paths as in A reach y; where y's specu
   x' (LIGHT_PATHS_PER_PIXEL paths per sample and valid pixel). Only these lobes: the diffuse lobe
   of y and rougher lobes are left to C and A.
 
-MIS. All densities are of y per m^2 at a given x: p_C = pdf_mix(wi) cos_y / r^2, p_A = P_k pdf_k
-cos_l / r_l^2 (directional: P_k cos_l / area), and for L the density of the pair (x, y) divided
-by the camera's, p_L = M P_k pdf_k (cos_l / r_l^2) pdf_vndf(y; light -> x) (cos_x / r^2) / W_j(x)
-(M = light paths per sample). W_j(x) = cos_x,cam / (c_j A_pix r_cam^2 cos_axis^3) is the density
-per m^2 of camera rays through pixel j that hit the surface of its centre (A_pix: the pixel's
-area on the image plane at distance 1; c_j: the fraction of the pixel those rays cover, measured
-with COVERAGE_SUBPIXELS^2 sub-pixel rays). Each lobe of y gets the balance heuristic over the
-strategies that reach it (F: the path's integrand per m^2 of y): a C sample contributes
-F / p_C * p_C / (p_C + p_A [+ p_L]), an A sample F / (p_A + p_C [+ p_L]), an L splat
-W_j F / (M p_y p_vndf cos_x / r^2) * p_L / (p_C + p_A + p_L) = F / (p_C + p_A + p_L) (p_y: the
-light path's density of y; p_L only for the light-traced specular lobes, and only in pixels
-with c_j > 0); the weights of every path sum to 1, so the sum is unbiased. One
-sample of the estimator per pixel is one C sample, one A sample and the splats of M light paths:
-samples are independent and identically distributed, so the standard error below stays honest.
-`strategy` "camera" runs C alone and "light" runs L alone on its lobes (C elsewhere); they
-estimate the same image and are what the tests compare.
+MIS. Pixel j's value is an integral over paths (x, y), x on S_j: I_j = int int W_j(x) F(x, y)
+dA_y dA_x, F the path's integrand per m^2 of y at a given x (L(x -> v) = int F dA_y), W_j(x) =
+w(x) / c_j and w(x) = cos_x,cam / (A_pix r_cam^2 cos_axis^3) the density per m^2 at x of hits of
+camera rays through a uniform point of the pixel (_Camera.density; A_pix: the pixel's area on
+the image plane at distance 1; over S_j it integrates to c_j, the fraction of the pixel whose
+rays hit S_j, measured with COVERAGE_SUBPIXELS^2 sub-pixel rays). The three strategies' densities
+of (x, y) per m^2 of both are w(x) p_C, w(x) p_A and M p_A pdf_vndf(y; light -> x) cos_x / r^2,
+with p_C = pdf_mix(wi) cos_y / r^2 and p_A = P_k pdf_k cos_l / r_l^2 (directional: P_k cos_l /
+area) the densities of y per m^2 given x (light paths reach y as A does) and M the light paths
+per sample. Dividing by w(x), with p_L = M p_A pdf_vndf (cos_x / r^2) / w(x), the balance
+heuristic gives every C sample, A sample and L splat of a lobe of y the same contribution
+W_j F / (w (p_C + p_A + p_L)) = F / (c_j (p_C + p_A + p_L)): for C it is (1 / c_j) F / p_C times
+p_C / (p_C + p_A [+ p_L]), for A (1 / c_j) F / (p_A + p_C [+ p_L]), for L W_j F / (M p_A pdf_vndf
+cos_x / r^2) times p_L / (p_C + p_A + p_L). w(x) is evaluated at the path's own x (C and A: the
+jittered camera hit; L: the light path's hit), so every path's weights sum to 1 and the sum is
+unbiased for I_j. p_L enters only for the light-traced specular lobes,
+and only in pixels with c_j > 0 (the only ones that take splats); other lobes are shared by C
+and A. One sample of the estimator per pixel is one camera vertex with one C and one A sample,
+and the splats of M light paths: samples are independent and identically distributed, so the
+standard error below stays honest. `strategy` "camera" runs C alone and "light" runs L alone on
+its lobes (C elsewhere); they estimate the same image and are what the tests compare.
 
-What is estimated. C and A estimate the radiance at the pixel-centre hit, what every other method
-shades. L cannot (a splat lands at a random x' of the pixel): it estimates the average over the
-part S_j of pixel j's footprint that lies on its centre's surface (same material, shading normals
-within 30 degrees, within one pixel footprint of the centre's tangent plane, SAME_SURFACE_COS):
-an anti-aliased value of that surface, never light from another surface in the pixel. Where L's
-weight is large (caustics and reflections of lit surfaces in near-mirrors) the reference is thus
-that average. The point value is out of reach there: the camera side finds a path through a lobe
-of width alpha only with probability ~(alpha d)^2 / area per sample (1e-5 to 1e-7 on the shipped
-mirror scenes). Measured at 64^2 as the RMS difference between pixel footprints of 1 and 1/3 of
-a pixel around the same centres, over the image mean: cornell_glossy not measurable (< ~3 %),
-mirror_floor 3.4 %, caustic_ring 69 %: its caustic lines (alpha = 0.0049, ~2.5 mm wide) are far
-below the 64^2 footprint (~5 cm), so their pixel-centre values are aliased point samples.
+What is estimated. I_j, the average of L(x -> v) over S_j, the part of pixel j's footprint that
+lies on its centre's surface (same material, shading normals within 30 degrees, within one pixel
+footprint of the centre's tangent plane, SAME_SURFACE_COS): (1 / (c_j A_pix)) int over the
+pixel's image-plane points s with x(s) on S_j of L(x(s) -> v(s)) ds, the anti-aliased value of
+that surface, never light from another surface in the pixel (c_j = 1 exactly where the pixel is
+wholly on one surface; at silhouettes the normalisation is the measured c_j). All three
+strategies estimate it. Pixels with c_j = 0 (a surface under the centre narrower than the
+coverage rays' spacing, 1/8 pixel) keep the centre's hit as x with weight 1 and take no splats:
+their value is the centre's. Why not the point value at the centre: L cannot estimate it (a
+splat lands at a random x of the pixel) and the camera side finds a path through a lobe of width
+alpha only with probability ~(alpha d)^2 / area per sample (1e-5 to 1e-7 on the shipped mirror
+scenes), so where L's weight is large (caustics and reflections of lit surfaces in near-mirrors)
+it is out of reach. The G-buffer methods (vsgl, vpl, vpl_visibility, direct) shade the pixel
+centre: their difference from the footprint average (the radiance's variation over a pixel) is
+part of their error against the reference. Its size, measured at 64^2 as the RMS difference
+between pixel footprints of 1 and 1/3 of a pixel around the same centres over the image mean:
+cornell_glossy not measurable (< ~3 %), mirror_floor 3.4 %, caustic_ring 69 %: its caustic lines
+(alpha = 0.0049, ~2.5 mm wide) are far below the 64^2 footprint (~5 cm), so pixel-centre values
+are aliased point samples there. The tests' glossy plate at 4^2 pixels differs by up to 4 %.
 
 Why this design (measured; 64^2, 256 spp, CPU seconds of the process on a shared 2-core machine,
 RMS standard error over the image mean; efficiency = 1 / (stderr^2 time) relative to C):
@@ -97,9 +113,10 @@ al.'s parallel formula in float64, giving the standard error of the mean
 sqrt(M2 / (N (N - 1))). With spp = 1 no variance can be estimated; indirect_stderr is then the
 magnitude of the single sample (100 %), a placeholder that marks the image as unconverged.
 
-Random numbers: three numpy Generators, seeded (seed), (seed, 1) and (seed, 2): C consumes three
-uniforms per sample of each valid pixel, A three more, L five per light path, each in (sample,
-pixel or path) order, so the samples do not depend on the batch size.
+Random numbers: three numpy Generators, seeded (seed), (seed, 1) and (seed, 2): the first gives
+five uniforms per sample of each valid pixel (the camera vertex's sub-pixel position, then C's
+direction), the second three per sample of each valid pixel (A), the third five per light path
+(L), each in (sample, pixel or path) order, so the samples do not depend on the batch size.
 """
 from __future__ import annotations
 
@@ -118,8 +135,7 @@ ALPHA_DEVICE_MIN = 2.0 ** -6
 # Specular lobes of second vertices y with GGX alpha <= this are also reached by light tracing
 # (strategy L, module docstring); rougher lobes and diffuse ones are left to strategies C and A.
 # 0.3 (roughness 0.55) takes in the shipped lobes up to roughness 0.5: raising it from 0.1 to 0.3
-# measured x1.3-2.0 more efficient on flashlight, sun_room and mesh_torus_knot, and the footprint
-# average differs from the pixel-centre value least on rough lobes.
+# measured x1.3-2.0 more efficient on flashlight, sun_room and mesh_torus_knot.
 LIGHT_TRACED_ALPHA_MAX = 0.3
 # Light paths per sample and valid pixel when `light_paths` is None (module docstring: 2 is the
 # measured compromise between the caustic scenes, which want more, and the rest).
@@ -155,6 +171,7 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
     per sample (None: LIGHT_PATHS_PER_PIXEL per valid pixel).
 
     -> {"indirect_diffuse": (H, W, 3) float32 radiance [W/(m^2 sr)] through the rho_d/pi term,
+        averaged over each pixel's footprint on its centre's surface (module docstring),
         "indirect_glossy": (H, W, 3) float32 through the k_s * GGX term,
         "indirect_stderr": (H, W, 3) float32 standard error of the mean of diffuse + glossy}.
     Pixels that miss (material -1) are 0 in all three."""
@@ -188,30 +205,30 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
     bar = tqdm(total=spp, disable=not progress, desc="reference", unit="spp", leave=False)
     try:
         if npx:
+            cam = _Camera(scene.camera, h, w)
             px = _Pixels(gbuf, origin, pix, mi[pix], n_all[pix], v_all[pix], mats)
+            px.measure_coverage(cam, tracer)
             lights = _Lights(scene, renderer.scene)
             use = {"camera": "C", "light": "CL", "mis": MIS_STRATEGIES}[strategy]
             m_paths = 0
-            if "L" in use and mats.traced.any() and lights.total > 0:
-                cam = _Camera(scene.camera, h, w)
-                px.prepare_splats(cam, tracer)
-                if np.any(px.coverage > 0):
-                    m_paths = light_paths or max(1, int(round(LIGHT_PATHS_PER_PIXEL * npx)))
+            if "L" in use and mats.traced.any() and lights.total > 0 and np.any(px.coverage > 0):
+                m_paths = light_paths or max(1, int(round(LIGHT_PATHS_PER_PIXEL * npx)))
             ctx = _Context(renderer, px, mats, lights, m_paths, use_a="A" in use and lights.total > 0,
                            light_only=strategy == "light")
             rng = np.random.default_rng(seed)
             rng_a = np.random.default_rng([seed, 1])   # lit points and light paths: their own streams
             rng_l = np.random.default_rng([seed, 2])
-            b = batch or max(1, min(spp, RAYS_PER_BATCH // ((2 if ctx.use_a else 1) * npx + m_paths)))
+            b = batch or max(1, min(spp, RAYS_PER_BATCH // ((3 if ctx.use_a else 2) * npx + m_paths)))
             sum_d = np.zeros((npx, 3))
             sum_s = np.zeros((npx, 3))
             done = 0
             while done < spp:
                 k = min(b, spp - done)
-                u = rng.random((k, npx, 3))
-                cd, cs = _camera_batch(px, ctx, u.reshape(-1, 3), k)
+                u = rng.random((k * npx, 5))   # sub-pixel position, then C's direction
+                sm = _Samples(px, cam, tracer, u[:, :2])
+                cd, cs = _camera_batch(sm, ctx, u[:, 2:])
                 if ctx.use_a:
-                    ad, as_ = _lit_point_batch(px, ctx, rng_a.random((k * npx, 3)), k)
+                    ad, as_ = _lit_point_batch(sm, ctx, rng_a.random((k * npx, 3)))
                     cd += ad
                     cs += as_
                 if m_paths:
@@ -485,42 +502,52 @@ class _Camera:
         flat = np.where(ok, row * self.w + col, -1).astype(np.int64)
         return flat, d, r, z
 
+    def _rays(self, row, col, sx, sy):
+        """Unit directions through the image-plane points (col + sx, row + sy) in pixel units
+        (x right, y down from the top-left corner), as raycast.camera_rays maps pixel centres."""
+        cx = ((col + sx) / self.w * 2 - 1) * self.tw
+        cy = (1 - (row + sy) / self.h * 2) * self.th
+        return _unit(self.fwd + cx.reshape(-1, 1) * self.right + cy.reshape(-1, 1) * self.up)
+
     def subpixel_rays(self, flat, k):
         """k x k stratified ray directions (len(flat) * k * k, 3) through each pixel."""
         row, col = np.divmod(np.asarray(flat, np.int64), self.w)
         s = (np.arange(k) + 0.5) / k
         sx, sy = np.meshgrid(s, s)
-        cx = ((col[:, None] + sx.reshape(1, -1)) / self.w * 2 - 1) * self.tw
-        cy = (1 - (row[:, None] + sy.reshape(1, -1)) / self.h * 2) * self.th
-        d = self.fwd + cx.reshape(-1, 1) * self.right + cy.reshape(-1, 1) * self.up
-        return _unit(d)
+        return self._rays(row[:, None], col[:, None], sx.reshape(1, -1), sy.reshape(1, -1))
+
+    def jittered_rays(self, flat, u):
+        """Ray directions (n, 3) through uniform points of pixels flat (n,), from uniforms u (n, 2)."""
+        row, col = np.divmod(np.asarray(flat, np.int64), self.w)
+        return self._rays(row, col, u[:, 0], u[:, 1])
+
+    def density(self, cos_x, r, cos_axis):
+        """w(x) = cos_x / (A_pix r^2 cos_axis^3): the density per m^2 at a hit x (distance r, cosine
+        cos_x between its geometric normal and the direction to the camera, cos_axis between
+        that direction and the optical axis) of camera rays through a uniform point of a pixel."""
+        return cos_x / (self.pixel_area * r * r * cos_axis ** 3)
 
 
 class _Pixels:
-    """The valid camera hits, float64, with their local frames and materials; for light tracing
-    also the camera's importance at the hit and the pixel's coverage by the hit's surface."""
+    """The valid pixel-centre hits, float64, with their local frames and materials, and the
+    pixel's coverage by the centre's surface."""
 
     def __init__(self, gbuf, origin, pix, mat, n, v, mats):
         self.pix = pix
         self.x = gbuf.position.reshape(-1, 3)[pix].astype(np.float64) + origin
         self.ng = _unit(gbuf.geo_normal.reshape(-1, 3)[pix].astype(np.float64))
         self.n, self.v, self.mat = n, v, mat
-        self.t, self.b = onb(n)
-        self.vl = np.stack([_dot(v, self.t), _dot(v, self.b), _dot(v, n)], axis=1)
-        self.vl[:, 2] = np.maximum(self.vl[:, 2], 1e-300)   # > 0 for valid pixels already
         self.alpha = mats.alpha[mat]
         self.a2 = self.alpha ** 2
         self.sep = mats.sep[mat]
         self.p = mats.p[mat]
         self.kd, self.ks = mats.kd[mat], mats.ks[mat]
         self.device_spec = self.alpha >= ALPHA_DEVICE_MIN
-        self.coverage = np.zeros(len(pix))
-        self.w_cam = np.zeros(len(pix))
 
-    def prepare_splats(self, cam, tracer):
-        """Per pixel j: the lookup flat pixel -> j, the footprint tolerance, the coverage c_j (the
-        fraction of the pixel whose camera ray hits the centre's surface, from k x k sub-pixel
-        rays) and W_j = the camera's density of hits at the centre per m^2 over that part."""
+    def measure_coverage(self, cam, tracer):
+        """Per pixel j: the lookup flat pixel -> j, the footprint tolerance of same_surface and
+        the coverage c_j (the fraction of the pixel whose camera ray hits the centre's surface,
+        from k x k sub-pixel rays)."""
         npx = len(self.pix)
         self.lookup = np.full(cam.h * cam.w, -1, np.int64)
         self.lookup[self.pix] = np.arange(npx)
@@ -537,15 +564,47 @@ class _Pixels:
             ok = hit & self.same_surface(jj, mat, pos, ns) & (_dot(ns, -d) > 0)
             cov[j] = ok.reshape(-1, k * k).mean(axis=1)
         self.coverage = cov
-        cos_c = ((self.x - cam.pos) @ cam.fwd) / r0
-        w = _dot(self.ng, self.v) / (cam.pixel_area * r0 * r0 * cos_c ** 3)
-        self.w_cam = np.where(cov > 0, w / np.maximum(cov, _TINY), 0.0)
 
     def same_surface(self, j, mat, pos, ns):
         """Whether hits (pos, shading normal ns facing the camera, material) lie on the surface
         of pixel j's centre (SAME_SURFACE_COS, footprint tolerance)."""
         return ((mat == self.mat[j]) & (_dot(ns, self.n[j]) >= SAME_SURFACE_COS)
                 & (np.abs(_dot(pos - self.x[j], self.ng[j])) <= self.tol[j]))
+
+
+class _Samples:
+    """The camera vertices x of one batch, one per sample of each valid pixel j, in (sample,
+    pixel) order: the hit of the camera ray through a uniform point of pixel j, kept (weight
+    1 / c_j) where it lies on the centre's surface, else a zero sample (weight 0); pixels with
+    c_j = 0 keep the centre's hit with weight 1 (module docstring, "What is estimated").
+    Attributes as _Pixels' (one row per sample), plus w_cam = the camera density w(x) per m^2
+    (0 where no splat can land: c_j = 0) and live = the samples with weight > 0."""
+
+    def __init__(self, px: _Pixels, cam: _Camera, tracer, u):
+        npx = len(px.pix)
+        j = np.tile(np.arange(npx), len(u) // npx)
+        cov = px.coverage[j]
+        jit = np.flatnonzero(cov > 0)
+        d = cam.jittered_rays(px.pix[j[jit]], u[jit])
+        if len(jit):
+            hit, pos, ns, ng, mat = tracer.surface(np.broadcast_to(cam.pos, d.shape), d)
+            on = hit & px.same_surface(j[jit], mat, pos, ns) & (_dot(ns, -d) > 0)
+        else:
+            pos = ns = ng = d
+            on = np.zeros(0, bool)
+        s, d = jit[on], d[on]
+        self.x, self.n, self.ng, self.v = px.x[j], px.n[j], px.ng[j], px.v[j]
+        self.x[s], self.n[s], self.ng[s], self.v[s] = pos[on], ns[on], ng[on], -d
+        self.wt = np.where(cov > 0, 0.0, 1.0)
+        self.wt[s] = 1.0 / cov[s]
+        self.w_cam = np.zeros(len(j))
+        self.w_cam[s] = cam.density(_dot(ng[on], -d), np.linalg.norm(pos[on] - cam.pos, axis=1), d @ cam.fwd)
+        self.live = np.flatnonzero(self.wt > 0)
+        self.t, self.b = onb(self.n)
+        self.vl = np.stack([_dot(self.v, self.t), _dot(self.v, self.b), _dot(self.v, self.n)], axis=1)
+        self.vl[:, 2] = np.maximum(self.vl[:, 2], 1e-300)   # > 0: checked above, and for centres
+        for a in ("mat", "alpha", "a2", "sep", "p", "kd", "ks", "device_spec"):
+            setattr(self, a, getattr(px, a)[j])
 
 
 class _Context:
@@ -562,12 +621,13 @@ class _Context:
         self.nmat = len(packed)
         self.split_materials = self.rt.buffer(np.concatenate([diffuse_only, specular_only]).reshape(-1, 4))
 
-    def traced_at(self, mat, j):
-        """Whether light tracing reaches the specular lobe of material `mat` at y and pixel j's
-        centre x (m,) bool: the lobe is light-traced and the pixel takes splats."""
+    def traced_at(self, mat, w_cam):
+        """Whether light tracing reaches the specular lobe of material `mat` at y for camera
+        vertices x of camera density w_cam (m,) bool: the lobe is light-traced and x's pixel
+        takes splats (w_cam > 0, _Samples)."""
         if not self.m_paths:
             return np.zeros(len(mat), bool)
-        return self.mats.traced[mat] & (self.px.w_cam[j] > 0)
+        return self.mats.traced[mat] & (w_cam > 0)
 
     def brdf(self, n, wi, wo, mat):
         """Device f_d and f_s (m, 3) float64 (ggx.h brdf_eval via cl_kernels/probe.cl)."""
@@ -585,12 +645,15 @@ class _Context:
 
 
 # --------------------------------------------------------------------------- per-batch work
-def _camera_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
-    """Strategy C: contributions (k * npx, 3) to the diffuse and glossy AOVs of k samples of
-    every pixel, each lobe at y weighted by the balance heuristic over the strategies in use."""
-    npx = len(px.mat)
-    idx = np.tile(np.arange(npx), k)
-    vl, a2, p = px.vl[idx], px.a2[idx], px.p[idx]
+def _camera_batch(sm: _Samples, ctx: _Context, u: np.ndarray):
+    """Strategy C: contributions (k * npx, 3) to the diffuse and glossy AOVs of the batch's
+    samples sm (u: three uniforms each), each lobe at y weighted by the balance heuristic over
+    the strategies in use, times the sample's weight 1 / c_j."""
+    cd = np.zeros((len(sm.wt), 3))
+    cs = np.zeros((len(sm.wt), 3))
+    idx = sm.live
+    u = u[idx]
+    vl, a2, p = sm.vl[idx], sm.a2[idx], sm.p[idx]
     oz = vl[:, 2]
     use_cos = u[:, 0] < p
     c, g = np.flatnonzero(use_cos), np.flatnonzero(~use_cos)   # each strategy only where it was drawn
@@ -598,14 +661,12 @@ def _camera_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
     hl = np.empty_like(vl)
     wl[c] = sample_cosine(u[c, 1], u[c, 2])
     hl[c] = _unit(wl[c] + vl[c])
-    hl[g] = sample_vndf(vl[g], px.alpha[idx[g]], u[g, 1], u[g, 2])   # the sampled h exactly
+    hl[g] = sample_vndf(vl[g], sm.alpha[idx[g]], u[g, 1], u[g, 2])   # the sampled h exactly
     wl[g] = 2.0 * _dot(vl[g], hl[g])[:, None] * hl[g] - vl[g]
     iz = wl[:, 2]
-    n = px.n[idx]
-    wi = _unit(wl[:, :1] * px.t[idx] + wl[:, 1:2] * px.b[idx] + wl[:, 2:] * n)
-    accept = (iz > 0) & (_dot(wi, px.ng[idx]) > 0) & (hl[:, 2] > 0)
-    cd = np.zeros((len(idx), 3))
-    cs = np.zeros((len(idx), 3))
+    n = sm.n[idx]
+    wi = _unit(wl[:, :1] * sm.t[idx] + wl[:, 1:2] * sm.b[idx] + wl[:, 2:] * n)
+    accept = (iz > 0) & (_dot(wi, sm.ng[idx]) > 0) & (hl[:, 2] > 0)
     a = np.flatnonzero(accept)
     if len(a) == 0:
         return cd, cs
@@ -614,19 +675,19 @@ def _camera_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
     inv_d = inv_ggx_d(hl, a2)
     pdf = mixture_pdf(iz, inv_d, oz, a2, p)
     # Bounce ray, from x offset toward wi's side (accepted: wi . ng > 0).
-    o = px.x[ia] + px.ng[ia] * ctx.tracer.epsilon
-    L = _radiance_at_y(px, ctx, ia, o, wi, pdf)
-    fd, fs = ctx.brdf(n[a], wi, px.v[ia], px.mat[ia])
+    o = sm.x[ia] + sm.ng[ia] * ctx.tracer.epsilon
+    L = _radiance_at_y(sm, ctx, ia, o, wi, pdf) * sm.wt[ia][:, None]
+    fd, fs = ctx.brdf(n[a], wi, sm.v[ia], sm.mat[ia])
     scale = (iz / np.maximum(pdf, _TINY))[:, None]
     wd = fd * scale
-    ws_analytic = px.ks[ia] * specular_weight(iz, inv_d, oz, a2, p, px.sep[ia])[:, None]
-    ws = np.where(px.device_spec[ia][:, None], fs * scale, ws_analytic)
-    cd[a] = wd * L
-    cs[a] = ws * L
+    ws_analytic = sm.ks[ia] * specular_weight(iz, inv_d, oz, a2, p, sm.sep[ia])[:, None]
+    ws = np.where(sm.device_spec[ia][:, None], fs * scale, ws_analytic)
+    cd[ia] = wd * L
+    cs[ia] = ws * L
     return cd, cs
 
 
-def _radiance_at_y(px, ctx, ia, o, wi, pdf_x):
+def _radiance_at_y(sm, ctx, ia, o, wi, pdf_x):
     """Direct light leaving the bounce hits y toward x (m, 3) float64, each lobe of y weighted
     for strategy C: L = sum_k [rho_d/pi w_C,d + f_s w_C,s] E_k with E_k = I_k S cos_l V / r_l^2
     and the balance-heuristic weights w_C = p_C / (p_C + p_A + p_L) (module docstring, "MIS")."""
@@ -644,10 +705,10 @@ def _radiance_at_y(px, ctx, ia, o, wi, pdf_x):
         return out
     y, ns, ng, mi, wo, oz, xs, wi = y[s], ns[s], ng[s], mi[s], wo[s], oz[s], ia[s], wi[s]
     kd, ks, a2, sep = mats.kd[mi], mats.ks[mi], mats.a2[mi], mats.sep[mi]
-    r2 = np.sum((y - px.x[xs]) ** 2, axis=1)
+    r2 = np.sum((y - sm.x[xs]) ** 2, axis=1)
     p_c = pdf_x[s] * _dot(ng, wo) / r2                           # per m^2 at y
-    cos_x = _dot(px.ng[xs], wi)                                  # geometric cosine at x toward y
-    traced = ctx.traced_at(mi, xs)
+    cos_x = _dot(sm.ng[xs], wi)                                  # geometric cosine at x toward y
+    traced = ctx.traced_at(mi, sm.w_cam[xs])
     acc = np.zeros((len(s), 3))
     for kk in range(len(lights.lights)):
         wl, d2, e = lights.incident(kk, y, ng, ctx.tracer)
@@ -665,7 +726,7 @@ def _radiance_at_y(px, ctx, ia, o, wi, pdf_x):
             pe = lights.area_pdf(kk, _dot(ng[lit], wl[lit]), d2[lit])
             pl = np.where(tr, ctx.m_paths * pe * vndf_pdf_over_d(il_, a2_) / np.maximum(
                 inv_ggx_d_world(ns[lit], _unit(wl[lit] + wo[lit]), a2_), _TINY) * cos_x[lit]
-                / (r2[lit] * np.maximum(px.w_cam[xs[lit]], _TINY)), 0.0)
+                / (r2[lit] * np.maximum(sm.w_cam[xs[lit]], _TINY)), 0.0)
         w_d = pc / np.maximum(pc + pa, _TINY)
         w_s = np.where(tr & ctx.light_only, 0.0, pc / np.maximum(pc + pa + pl, _TINY))
         acc[lit] += (kd[lit] / np.pi * w_d[:, None] + ks[lit] * (fs * w_s)[:, None]) * (e[lit] * il_[:, None])
@@ -673,17 +734,17 @@ def _radiance_at_y(px, ctx, ia, o, wi, pdf_x):
     return out
 
 
-def _lit_point_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
-    """Strategy A: per pixel sample, a point y drawn from a light's emission (the light path's
-    first hit), connected to the pixel's hit x with a shadow ray. -> contributions (k * npx, 3)
-    to the diffuse and glossy AOVs, each lobe of y weighted by the balance heuristic."""
+def _lit_point_batch(sm: _Samples, ctx: _Context, u: np.ndarray):
+    """Strategy A: per sample, a point y drawn from a light's emission (the light path's first
+    hit; u: three uniforms per sample), connected to the sample's camera vertex x with a shadow
+    ray. -> contributions (k * npx, 3) to the diffuse and glossy AOVs, each lobe of y weighted by
+    the balance heuristic, times the sample's weight 1 / c_j."""
     mats, lights, tracer, eps = ctx.mats, ctx.lights, ctx.tracer, ctx.tracer.epsilon
-    npx = len(px.mat)
-    cd = np.zeros((k * npx, 3))
-    cs = np.zeros((k * npx, 3))
-    kl, o, d, e, pdf_e = lights.sample(u)
-    xs = np.tile(np.arange(npx), k)
-    smp = np.arange(k * npx)
+    cd = np.zeros((len(sm.wt), 3))
+    cs = np.zeros((len(sm.wt), 3))
+    smp = sm.live
+    kl, o, d, e, pdf_e = lights.sample(u[smp])
+    xs = smp
     hit, y, ns, ng, my = tracer.surface(o, d)
     wl = -d
     il = _dot(ns, wl)
@@ -694,11 +755,11 @@ def _lit_point_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
     if not len(s):
         return cd, cs
     kl, o, y, ns, ng, my, wl, il, e, xs, smp = (a[s] for a in (kl, o, y, ns, ng, my, wl, il, e, xs, smp))
-    dxy = y - px.x[xs]
+    dxy = y - sm.x[xs]
     r2 = np.sum(dxy * dxy, axis=1)
     wi = dxy / np.sqrt(np.maximum(r2, _TINY))[:, None]
     wo = -wi
-    iz, oz, cos_x, cos_y = _dot(px.n[xs], wi), _dot(ns, wo), _dot(px.ng[xs], wi), _dot(ng, wo)
+    iz, oz, cos_x, cos_y = _dot(sm.n[xs], wi), _dot(ns, wo), _dot(sm.ng[xs], wi), _dot(ng, wo)
     ok = (iz > 0) & (cos_x > 0) & (oz > 0) & (cos_y > 0) & (r2 > 0)
     s = np.flatnonzero(ok)
     if not len(s):
@@ -710,7 +771,7 @@ def _lit_point_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
     # (as raycast.pair_visibility does for RSM texels) let segments through a wall that meets y's
     # surface within eps of a corner (a sealed box lit inside lit the floor outside). y is a
     # continuous sample, so the borderline case of y exactly on an edge has probability 0.
-    ox = px.x[xs] + px.ng[xs] * eps
+    ox = sm.x[xs] + sm.ng[xs] * eps
     t = (y + ng * eps) - ox
     dist = np.linalg.norm(t, axis=1)
     vis = tracer.visible(ox, t / np.maximum(dist, _TINY)[:, None], dist)
@@ -728,21 +789,22 @@ def _lit_point_batch(px: _Pixels, ctx: _Context, u: np.ndarray, k: int):
             pa[t] = lights.area_pdf(i, _dot(ng[t], wl[t]), d2)
             irr[t] = e[t] / d2[:, None]
     # BRDFs at x (toward the camera) and at y (light -> x), float64.
-    a2x = px.a2[xs]
-    inv_dx = inv_ggx_d_world(px.n[xs], _unit(wi + px.v[xs]), a2x)
-    vz = px.vl[xs, 2]
-    fxs = px.ks[xs] * (specular_over_d(iz, vz, a2x, px.sep[xs]) / inv_dx)[:, None]
-    fxd = px.kd[xs] / np.pi
+    a2x = sm.a2[xs]
+    inv_dx = inv_ggx_d_world(sm.n[xs], _unit(wi + sm.v[xs]), a2x)
+    vz = sm.vl[xs, 2]
+    wt = sm.wt[xs][:, None]
+    fxs = sm.ks[xs] * (specular_over_d(iz, vz, a2x, sm.sep[xs]) / inv_dx)[:, None] * wt
+    fxd = sm.kd[xs] / np.pi * wt
     a2y = mats.a2[my]
     inv_dy = inv_ggx_d_world(ns, _unit(wl + wo), a2y)
     fys = mats.ks[my] * (specular_over_d(il, oz, a2y, mats.sep[my]) / inv_dy)[:, None]
     fyd = mats.kd[my] / np.pi
-    pc = mixture_pdf(iz, inv_dx, vz, a2x, px.p[xs]) * cos_y / r2
-    traced = ctx.traced_at(my, xs)
+    pc = mixture_pdf(iz, inv_dx, vz, a2x, sm.p[xs]) * cos_y / r2
+    traced = ctx.traced_at(my, sm.w_cam[xs])
     pl = np.zeros(len(s))
     if ctx.m_paths and traced.any():
         pl = np.where(traced, ctx.m_paths * pa * vndf_pdf_over_d(il, a2y) / inv_dy * cos_x
-                      / (r2 * np.maximum(px.w_cam[xs], _TINY)), 0.0)
+                      / (r2 * np.maximum(sm.w_cam[xs], _TINY)), 0.0)
     g = iz * cos_y / r2
     w_d = g / np.maximum(pa + pc, _TINY)                 # F / (p_A + p_C) per unit f_x f_y E
     w_s = g / np.maximum(pa + pc + pl, _TINY)
@@ -811,7 +873,7 @@ def _light_batch(px: _Pixels, ctx: _Context, cam: _Camera, u: np.ndarray):
     j = np.where(ok, px.lookup[np.maximum(flat, 0)], -1)
     ok &= j >= 0
     jj = np.maximum(j, 0)
-    ok &= (px.w_cam[jj] > 0) & px.same_surface(jj, mi, x, nx)
+    ok &= (px.coverage[jj] > 0) & px.same_surface(jj, mi, x, nx)
     s = np.flatnonzero(ok)
     if not len(s):
         return empty
@@ -824,7 +886,7 @@ def _light_batch(px: _Pixels, ctx: _Context, cam: _Camera, u: np.ndarray):
         return empty
     path, j, x, nx, gx, mx, vx, wix, rc, cos_c, fy, pe, pv, cos_y, y = keep(
         s, path, j, x, nx, gx, mx, vx, wix, rc, cos_c, fy, pe, pv, cos_y, y)
-    # 4. The contribution W F / (W p_C + W p_A + M p_L) (module docstring, "MIS").
+    # 4. The contribution W_j F / (w p_C + w p_A + M p_A pdf_vndf cos_x / r^2) (module docstring, "MIS").
     iz, oz = _dot(nx, wix), _dot(nx, vx)
     a2x = mats.a2[mx]
     inv_dx = inv_ggx_d_world(nx, _unit(wix + vx), a2x)
@@ -832,14 +894,13 @@ def _light_batch(px: _Pixels, ctx: _Context, cam: _Camera, u: np.ndarray):
     fdx = mats.kd[mx] / np.pi
     cos_x = _dot(gx, wix)
     r2 = np.sum((x - y) ** 2, axis=1)
-    wc = _dot(gx, vx) / (cam.pixel_area * rc * rc * cos_c ** 3) / px.coverage[j]   # camera's density per m^2
-    pl = m_paths * pe * pv * cos_x / r2 / wc
+    pl = m_paths * pe * pv * cos_x / r2 / cam.density(_dot(gx, vx), rc, cos_c)
     den = pl.copy()
     if not ctx.light_only:
         den += mixture_pdf(iz, inv_dx, oz, a2x, mats.p[mx]) * cos_y / r2
         if ctx.use_a:
             den += pe
-    base = fy * (iz * cos_y / r2 / np.maximum(den, _TINY))[:, None]
+    base = fy * (iz * cos_y / r2 / np.maximum(den, _TINY) / px.coverage[j])[:, None]
     tgt = (path // m_paths) * npx + j
     return tgt, base * fdx, base * fsx
 
