@@ -62,14 +62,63 @@ __kernel void rsm_moments(int texels_per_face, int face_stride, __global const f
 #endif
 }
 
-/* One level down: each output texel is the sum of its 2x2 children (sums stay linear, §3.2). */
-__kernel void mip_reduce(int n_out, int face_stride, int off_in, int off_out, __global float4 *pyramid) {
-    int x = get_global_id(0), y = get_global_id(1), f = get_global_id(2);
-    int n_in = 2 * n_out;
-    __global float4 *base = pyramid + MOMENT_STRIDE * f * face_stride;
-    __global float4 *a = base + MOMENT_STRIDE * (off_in + (2 * y) * n_in + 2 * x);
-    __global float4 *b = a + MOMENT_STRIDE * n_in;
-    __global float4 *o = base + MOMENT_STRIDE * (off_out + y * n_out + x);
-    for (int k = 0; k < MOMENT_STRIDE; ++k)
-        o[k] = (a[k] + a[MOMENT_STRIDE + k]) + (b[k] + b[MOMENT_STRIDE + k]);
+/* The reduction (§3.2: sums stay linear, so a level-l texel is the sum of its 2x2 children).
+   One launch reduces `depth` (1-4) levels: each work-item sums the 2^depth x 2^depth block of
+   level l under its level-(l + depth) texel and writes every level in between from private
+   sums, so intermediate levels are never read back and the small top levels cost no launches
+   of their own. The float32 sums keep the pairwise tree of one level per launch,
+   (a0 + a1) + (b0 + b1) at every level (bit-identical). A helper does one float4, component k,
+   of the records: p and the o's point at component k; rp, r1.. are row strides in float4.
+   Reads (level l) and writes (levels l+1..) never overlap: restrict. */
+#define S MOMENT_STRIDE
+#define IN __global const float4 *restrict
+#define OUT __global float4 *restrict
+inline float4 mip1(IN p, int rp, OUT o1) {
+    float4 s = (p[0] + p[S]) + (p[rp] + p[rp + S]);
+    *o1 = s;
+    return s;
+}
+inline float4 mip2(IN p, int rp, OUT o1, int r1, OUT o2) {
+    float4 s = (mip1(p, rp, o1) + mip1(p + 2 * S, rp, o1 + S)) +
+               (mip1(p + 2 * rp, rp, o1 + r1) + mip1(p + 2 * (rp + S), rp, o1 + r1 + S));
+    *o2 = s;
+    return s;
+}
+inline float4 mip3(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3) {
+    float4 s = (mip2(p, rp, o1, r1, o2) + mip2(p + 4 * S, rp, o1 + 2 * S, r1, o2 + S)) +
+               (mip2(p + 4 * rp, rp, o1 + 2 * r1, r1, o2 + r2) +
+                mip2(p + 4 * (rp + S), rp, o1 + 2 * (r1 + S), r1, o2 + r2 + S));
+    *o3 = s;
+    return s;
+}
+inline float4 mip4(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3, int r3, OUT o4) {
+    float4 s = (mip3(p, rp, o1, r1, o2, r2, o3) + mip3(p + 8 * S, rp, o1 + 4 * S, r1, o2 + 2 * S, r2, o3 + S)) +
+               (mip3(p + 8 * rp, rp, o1 + 4 * r1, r1, o2 + 2 * r2, r2, o3 + r3) +
+                mip3(p + 8 * (rp + S), rp, o1 + 4 * (r1 + S), r1, o2 + 2 * (r2 + S), r2, o3 + r3 + S));
+    *o4 = s;
+    return s;
+}
+
+/* Levels l+1 .. l+depth from level l (n_in texels per side); off0..off4: the first texel of
+   levels l .. l+4 within a face (those past l+depth unused). One work-item per texel (x, y) of
+   face f at level l+depth: global id = (f * m + y) * m + x with m = 1 << lm. */
+__kernel void mip_reduce(int n_in, int depth, int lm, int face_stride, int off0, int off1, int off2, int off3,
+                         int off4, __global float4 *pyramid) {
+    int g = get_global_id(0), m = 1 << lm;
+    int x = g & (m - 1), y = (g >> lm) & (m - 1), f = g >> (2 * lm);
+    __global float4 *face = pyramid + S * f * face_stride;
+    int r0 = S * n_in, r1 = r0 >> 1, r2 = r0 >> 2, r3 = r0 >> 3;   /* row strides of levels l .. l+3 */
+    /* level l+j: the first of this work-item's 2^(depth-j) x 2^(depth-j) texels (unused: level l+depth) */
+    int b = 1 << depth;
+    IN p = face + S * off0 + (y * r0 + x * S) * b;
+    OUT o1 = face + S * off1 + (y * r1 + x * S) * (b >> 1);
+    OUT o2 = face + S * off2 + (y * r2 + x * S) * (b >> 2);
+    OUT o3 = face + S * off3 + (y * r3 + x * S) * (b >> 3);
+    OUT o4 = face + S * off4 + (y * (r3 >> 1) + x * S) * (b >> 4);
+    for (int k = 0; k < S; ++k) {
+        if (depth == 1) mip1(p + k, r0, o1 + k);
+        else if (depth == 2) mip2(p + k, r0, o1 + k, r1, o2 + k);
+        else if (depth == 3) mip3(p + k, r0, o1 + k, r1, o2 + k, r2, o3 + k);
+        else mip4(p + k, r0, o1 + k, r1, o2 + k, r2, o3 + k, r3, o4 + k);
+    }
 }

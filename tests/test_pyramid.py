@@ -52,3 +52,20 @@ def test_moments_are_relative_to_the_light():
     for k in tops[0]:
         scale = np.abs(tops[0][k]).max()
         np.testing.assert_allclose(tops[1][k], tops[0][k], rtol=1e-4, atol=1e-5 * scale, err_msg=k)
+
+
+@pytest.mark.parametrize("light, n", [("point", 2), ("point", 8), ("spot", 16), ("spot", 64)])
+def test_fused_reduction_is_the_level_by_level_float32_sum(light, n):
+    """mip_reduce does 1-4 levels per launch (pyramid.reduce_plan) in the order of one level per
+    launch, (a0 + a1) + (b0 + b1) in float32: every level equals that reduction of level 0 bit for bit."""
+    plan = pyramid.reduce_plan(int(np.log2(n)))
+    assert [l for l, _ in plan] == list(np.cumsum([0] + [d for _, d in plan])[:-1]) and all(1 <= d <= 4 for _, d in plan)
+    assert sum(d for _, d in plan) == int(np.log2(n))
+    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), n)
+    raw = r.runtime.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, pyr.stride, 4))
+    level = lambda l: raw[:, pyr.offsets[l]: pyr.offsets[l] + (n >> l) ** 2].reshape(pyr.nfaces, n >> l, n >> l, -1)
+    want = level(0)
+    for l in range(1, pyr.levels):
+        want = (want[:, 0::2, 0::2] + want[:, 0::2, 1::2]) + (want[:, 1::2, 0::2] + want[:, 1::2, 1::2])
+        np.testing.assert_array_equal(level(l), want, err_msg=f"level {l}")
+    r.close()

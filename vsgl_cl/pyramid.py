@@ -91,8 +91,20 @@ def level_offsets(n: int) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32), int(sum(sizes))
 
 
+def reduce_plan(levels: int) -> list:
+    """(first level, depth) of each mip_reduce launch (rsm_mip.cl) for a pyramid of `levels`
+    reductions: 2 levels per launch, the top 3-4 in the last one (a 16x16 block per work-item at
+    most). At RSM 64^2-128^2 the levels above the second are a few microseconds of work each, less
+    than a launch costs (measured: bench/results, issue #7)."""
+    plan, l = [], 0
+    while levels - l > 4:
+        plan.append((l, 2))
+        l += 2
+    return plan + [(l, levels - l)] if levels > l else plan
+
+
 def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
-    """Level-0 moments of every texel, then 2x2 sums down to 1x1 (one launch per level). Only
+    """Level-0 moments of every texel, then 2x2 sums down to 1x1 (2-4 levels per launch). Only
     the lobe kinds in `lobes` get pyramid channels (vsgl_cl.effects)."""
     n, f = vpls.resolution, vpls.nfaces
     defines = {"HAVE_DIFFUSE_LOBES": int("diffuse" in lobes), "HAVE_SPECULAR_LOBES": int("specular" in lobes)}
@@ -105,10 +117,11 @@ def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
     rt.run("mip_moments", rt.kernel("rsm_mip", "rsm_moments", kd), (n * n, f), None,
            np.int32(n * n), np.int32(stride), vpls.buffer, vpls.origins, buf)
     reduce = rt.kernel("rsm_mip", "mip_reduce", kd)
-    for l in range(1, len(offs)):
-        m = n >> l
-        rt.run("mip_reduce", reduce, (m, m, f), None, np.int32(m), np.int32(stride),
-               np.int32(offs[l - 1]), np.int32(offs[l]), buf)
+    for l, d in reduce_plan(len(offs) - 1):
+        m = n >> (l + d)
+        o = [offs[min(l + j, l + d)] for j in range(5)]
+        rt.run("mip_reduce", reduce, (m * m * f,), None, np.int32(n >> l), np.int32(d), np.int32(m.bit_length() - 1),
+               np.int32(stride), *map(np.int32, o), buf)
     return Pyramid(buf, defines, n, len(offs), f, stride, offs, rt.buffer(offs))
 
 
