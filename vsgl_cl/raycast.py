@@ -80,6 +80,7 @@ class Tracer:
         self.magnitude = 0.5 * self.diameter
         self._pool = ThreadPoolExecutor(THREADS) if THREADS > 1 else None
         self.rays_traced = 0
+        self._tiled = np.empty(0)   # self.origin repeated, for _relative32
 
     # Offset of shadow-ray origins and ends: embreex has no tnear. Relative to the scene size, plus
     # a few float32 ulps of the (frame-relative) coordinates Embree works in.
@@ -94,11 +95,38 @@ class Tracer:
             return [fn(a, b) for a, b in spans]
         return list(self._pool.map(lambda s: fn(*s), spans))
 
+    def _relative32(self, points):
+        """(n, 3) world points -> float32 (n, 3) relative to self.origin, subtracted in float64.
+
+        (n, 3) - (3,) in numpy runs an inner loop of 3 (~100 us at n = 4096); the flat subtraction
+        of a cached tiled origin takes ~6 us. A broadcast single point (camera, light) stays a
+        broadcast: embreex reads any strides (tests/test_raycast_speedpaths.py)."""
+        x = np.asarray(points, np.float64).reshape(-1, 3)
+        if x.strides[0] == 0:
+            return np.broadcast_to((x[0] - self.origin).astype(np.float32), x.shape)
+        tiled = self._tiled
+        if len(tiled) < x.size:
+            tiled = self._tiled = np.tile(self.origin, max(len(x), 2 * len(tiled) // 3))
+        out = np.empty(x.shape, np.float32)
+        np.subtract(x.reshape(-1), tiled[:x.size], out=out.reshape(-1))
+        return out
+
+    @staticmethod
+    def _dirs32(dirs):
+        """(n, 3) float32 directions for embreex; a broadcast single direction stays a broadcast."""
+        d = np.asarray(dirs).reshape(-1, 3)
+        if d.strides[0] == 0:
+            return np.broadcast_to(d[0].astype(np.float32), d.shape)
+        return np.ascontiguousarray(d, np.float32)
+
     def intersect(self, origins: np.ndarray, dirs: np.ndarray):
         """Closest hits of (n, 3) world-space rays -> (tfar, prim, u, v); prim is -1 for a miss."""
-        o = np.ascontiguousarray(np.asarray(origins, np.float64).reshape(-1, 3) - self.origin, np.float32)
-        d = np.ascontiguousarray(dirs, np.float32).reshape(-1, 3)
+        o, d = self._relative32(origins), self._dirs32(dirs)
         n = len(o)
+        if n <= _CHUNK:   # one chunk: embreex's own arrays, no copies
+            self.rays_traced += n
+            r = self._embree.run(o, d, output=1)
+            return r["tfar"], r["primID"], r["u"], r["v"]
         t = np.empty(n, np.float32)
         prim = np.empty(n, np.int32)
         u = np.empty(n, np.float32)
@@ -113,9 +141,8 @@ class Tracer:
 
     def visible(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
         """(n,) bool: True where nothing is hit within (0, tfar) along each world-space ray."""
-        o = np.ascontiguousarray(np.asarray(origins, np.float64).reshape(-1, 3) - self.origin, np.float32)
-        d = np.ascontiguousarray(dirs, np.float32).reshape(-1, 3)
-        far = np.ascontiguousarray(tfar, np.float32).reshape(-1).copy()  # embreex overwrites it
+        o, d = self._relative32(origins), self._dirs32(dirs)
+        far = np.array(tfar, np.float32).reshape(-1)   # a copy: embreex overwrites it
         out = np.empty(len(o), bool)
 
         def run(a, b):
@@ -155,6 +182,50 @@ class Tracer:
         mat = np.where(hit, np.take(self.scene.tri_material, p), -1).astype(np.int32)
         return hit, np.ascontiguousarray(pos.T), np.ascontiguousarray(ns.T), np.ascontiguousarray(ng.T), mat
 
+    def _material_arrays(self, scene):
+        """scene.material_arrays(), rebuilt only when scene.materials (a tuple) is another object."""
+        c = getattr(self, "_materials", None)
+        if c is None or c[0] is not scene.materials:
+            c = self._materials = (scene.materials, scene.material_arrays())
+        return c[1]
+
+    def _surface32(self, origins, dirs):
+        """surface() in float32 coordinates relative to self.origin, for the G-buffer and RSMs, whose
+        outputs are float32 anyway -> (hit (n,) bool; position, shading normal, geometric normal as
+        (3, n) float32 planes; material (n,) int32, -1 for a miss; |geometric normal . dir| (n,)).
+        Rays that missed get finite values of the last triangle: callers replace them.
+
+        Differs from surface() by a few float32 ulps (positions: ulps of their distance to the
+        origin). float32 planes, one gather of 21 planes, position and shading normal in one (6, n)
+        update: the 64 x 64 G-buffer's numpy time fell from ~0.6 to ~0.35 ms (Embree: ~0.45 ms)."""
+        t, prim, u, v = self.intersect(origins, dirs)
+        hit = prim >= 0
+        g = np.take(self._table32(), prim, axis=1)   # prim -1 takes the last triangle
+        pn = g[0:6]                                  # v0 | n0 + u (e1 | n1 - n0) + v (e2 | n2 - n0)
+        pn += u * g[6:12]
+        pn += v * g[12:18]
+        pos, ns, ng = pn[0:3], pn[3:6], g[18:21]
+        ns /= np.maximum(np.sqrt(_dot(ns, ns)), np.float32(1e-30))
+        # Shading normal on the geometric side first, then both toward the ray origin (two-sided).
+        d = np.asarray(dirs).reshape(-1, 3).T.astype(np.float32)
+        c = _dot(ng, d)
+        side = np.where(c > 0, np.float32(-1), np.float32(1))
+        ns *= np.where(_dot(ns, ng) < 0, -side, side)
+        ng *= side
+        mat = np.where(hit, np.take(self.scene.tri_material, prim), np.int32(-1)).astype(np.int32, copy=False)
+        return hit, pos, ns, ng, mat, np.abs(c)
+
+    def _table32(self):
+        """(21, T) float32 planes per triangle for _surface32: v0 - origin, n0 | e1, n1 - n0 | e2,
+        n2 - n0 | the unit geometric normal, from the float64 values of _surface_table."""
+        tab = getattr(self, "_tab32", None)
+        if tab is None:
+            f = self._surface_table()
+            v0 = f[0:3] - self.origin[:, None]
+            tab = np.concatenate([v0, f[12:15], f[3:6], f[15:18] - f[12:15], f[6:9], f[18:21] - f[12:15], f[9:12]])
+            tab = self._tab32 = np.ascontiguousarray(tab, np.float32)
+        return tab
+
     def _surface_table(self):
         """(21, T) float64 planes per triangle: corner v0, edges e1 = v1 - v0 and e2 = v2 - v0,
         the unit geometric normal e1 x e2 / |e1 x e2| and the three corner normals; built on first use."""
@@ -172,6 +243,16 @@ class Tracer:
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+
+
+def _dot(a, b):
+    """Per-ray dot product of (3, n) planes."""
+    return np.einsum("in,in->n", a, b)
+
+
+def _rows(planes, *shape):
+    """(3, n) planes -> contiguous float32 (*shape, 3); np.stack is ~2x faster than a transposed copy."""
+    return np.stack((planes[0], planes[1], planes[2]), axis=-1, dtype=np.float32).reshape(shape + (3,))
 
 
 def onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -210,13 +291,14 @@ def _camera_dirs(position, forward, right, up, fov_y_deg, w, h):
 
 def render_gbuffer(scene: Scene, tracer: Tracer) -> GBuffer:
     o, d = camera_rays(scene)
-    hit, pos, ns, ng, mat = tracer.surface(o, d)
+    hit, pos, ns, ng, mat, _ = tracer._surface32(o, d)
     h, w = scene.camera.height, scene.camera.width
-    ns = np.where(hit[:, None], ns, 0.0)
-    ng = np.where(hit[:, None], ng, 0.0)
-    pos = np.where(hit[:, None], pos - tracer.origin, 0.0)
-    f = lambda a: np.ascontiguousarray(a.reshape(h, w, -1).astype(np.float32))
-    return GBuffer(f(pos), f(ns), f(ng), mat.reshape(h, w), f(-d), tracer.origin.copy())
+    pos, ns, ng = (_rows(a, h, w) for a in (pos, ns, ng))
+    if not hit.all():
+        miss = ~hit.reshape(h, w)
+        pos[miss] = ns[miss] = ng[miss] = 0.0
+    view = np.negative(d, dtype=np.float32).reshape(h, w, 3)
+    return GBuffer(pos, ns, ng, mat.reshape(h, w), view, tracer.origin.copy())
 
 
 # --------------------------------------------------------------------------- RSMs
@@ -265,21 +347,31 @@ def spot_falloff(cos_theta, cutoff_deg, beam_deg):
     return (theta <= cutoff_deg).astype(np.float64)
 
 
+@functools.lru_cache(maxsize=64)
+def _spot_texels(direction, cutoff_deg, beam_deg, n):
+    """A spot light's texel directions, solid angles and falloff x solid angle (N*N,), read-only,
+    cached per light frame and resolution like _texels (~0.2 ms a face at 64 x 64)."""
+    axis = np.asarray(direction, np.float64)
+    t, b = onb(axis)
+    d, dw = _perspective_texels(axis, t, b, math.tan(math.radians(cutoff_deg)), n)
+    weight = spot_falloff(d @ axis, cutoff_deg, beam_deg) * dw
+    weight.setflags(write=False)
+    return d, dw, weight
+
+
 def render_rsms(scene: Scene, resolution: int, tracer: Tracer) -> list[RSM]:
     """Every light's RSM faces: one per spot or directional light, six per point light."""
     out = []
     for i, light in enumerate(scene.lights):
         if isinstance(light, SpotLight):
-            t, b = onb(light.direction)
-            d, dw = _perspective_texels(light.direction, t, b, math.tan(math.radians(light.cutoff_deg)), resolution)
-            inten = light.intensity * spot_falloff(d @ light.direction, light.cutoff_deg, light.beam_deg)[:, None]
+            d, dw, weight = _spot_texels(tuple(light.direction), light.cutoff_deg, light.beam_deg, resolution)
             out.append(_trace_rsm(scene, tracer, i, 0, "perspective", np.broadcast_to(light.position, d.shape),
-                                  d, inten * dw[:, None], dw, light.position))
+                                  d, light.intensity, weight, dw, light.position))
         elif isinstance(light, PointLight):
             for f, (a, r, u) in enumerate(CUBE_FACES):
                 d, dw = _perspective_texels(np.array(a, float), np.array(r, float), np.array(u, float), 1.0, resolution)
                 out.append(_trace_rsm(scene, tracer, i, f, "cube", np.broadcast_to(light.position, d.shape),
-                                      d, light.intensity * dw[:, None], dw, light.position))
+                                      d, light.intensity, dw, dw, light.position))
         elif isinstance(light, DirectionalLight):
             out.append(_directional_rsm(scene, tracer, i, light, resolution))
     return out
@@ -305,32 +397,39 @@ def _directional_rsm(scene, tracer, i, light, n):
     uu, vv = np.meshgrid(c * hw, -c * hh)
     o = (centre - depth * light.direction + uu[..., None] * t + vv[..., None] * b).reshape(-1, 3)
     d = np.broadcast_to(light.direction, o.shape)
-    area = (2 * hw / n) * (2 * hh / n)
-    flux = np.broadcast_to(light.irradiance * area, o.shape)   # Phi_p = E (W/N)(H/N), §2.2
-    return _trace_rsm(scene, tracer, i, 0, "orthographic", o, d, flux, np.full(len(o), area), centre)
+    area = np.full(len(o), (2 * hw / n) * (2 * hh / n))
+    # Phi_p = E (W/N)(H/N), §2.2
+    return _trace_rsm(scene, tracer, i, 0, "orthographic", o, d, light.irradiance, area, area, centre)
 
 
-def _trace_rsm(scene, tracer, light, face, projection, o, d, flux, measure, origin) -> RSM:
-    """Trace one face. `measure` is the texel's solid angle (perspective) or area (orthographic)."""
+def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, measure, origin) -> RSM:
+    """Trace one face. Texel flux is weight (n,) x color (3,). `measure` is the texel's solid
+    angle (perspective: rays from `origin`) or area (orthographic).
+
+    float32 planes from Tracer._surface32, (n, 3) rows only at the end: at 64 x 64 texels ~0.45 ms
+    of numpy instead of ~1.2 ms (float64 rows, where/astype per field; Embree: ~0.45 ms)."""
     n = int(round(math.sqrt(len(d))))
-    hit, pos, ns, ng, mat = tracer.surface(o, d)
-    m = scene.material_arrays()
+    hit, pos, ns, ng, mat, cos = tracer._surface32(o, d)
+    m = tracer._material_arrays(scene)
     mi = np.where(hit, mat, 0)
-    phi = np.where(hit[:, None], flux, 0.0)
-    to_light = -np.asarray(d, np.float64)
     if projection == "orthographic":
-        foot = measure / np.maximum(np.abs(np.sum(ng * to_light, axis=1)), 1e-6)
+        start = tracer._relative32(o).T   # (3, n) ray origins
+        foot = measure / np.maximum(cos, 1e-6)
     else:
-        dist2 = np.sum((pos - o) ** 2, axis=1)
-        foot = measure * dist2 / np.maximum(np.abs(np.sum(ng * to_light, axis=1)), 1e-6)
-    pos = np.where(hit[:, None], pos, o) - tracer.origin   # empty texels: finite, at the ray origin (§2.1)
-    ns = np.where(hit[:, None], ns, to_light)
-    f3 = lambda a: np.ascontiguousarray(np.asarray(a, np.float64).reshape(n, n, 3).astype(np.float32))
-    f1 = lambda a: np.ascontiguousarray(np.asarray(a).reshape(n, n).astype(np.float32))
-    return RSM(light=light, face=face, projection=projection, position=f3(pos), normal=f3(ns),
-               to_light=f3(to_light), flux=f3(phi), flux_diffuse=f3(phi * m["diffuse"][mi]),
-               flux_specular=f3(phi * m["specular"][mi]), roughness=f1(np.where(hit, m["roughness"][mi], 0)),
-               material=mat.reshape(n, n), footprint=f1(np.where(hit, foot, 0)),
+        start = (np.asarray(origin, np.float64) - tracer.origin).astype(np.float32)[:, None]   # the light
+        rel = pos - start
+        foot = measure * _dot(rel, rel) / np.maximum(cos, 1e-6)
+    to_light = np.negative(d, dtype=np.float32).reshape(n, n, 3)
+    if not hit.all():   # empty texels: finite, at the ray origin, normal toward the light (§2.1)
+        pos = np.where(hit, pos, start)
+        ns = np.where(hit, ns, to_light.reshape(-1, 3).T)
+    phi = _rows(np.asarray(color, np.float64)[:, None] * np.where(hit, weight, 0.0), n, n)
+    texels = lambda a: np.take(a, mi, axis=0).reshape(n, n, -1)
+    return RSM(light=light, face=face, projection=projection, position=_rows(pos, n, n), normal=_rows(ns, n, n),
+               to_light=to_light, flux=phi, flux_diffuse=phi * texels(m["diffuse"]),
+               flux_specular=phi * texels(m["specular"]),
+               roughness=np.where(hit, m["roughness"][mi], np.float32(0)).reshape(n, n),
+               material=mat.reshape(n, n), footprint=np.where(hit, foot, 0).astype(np.float32).reshape(n, n),
                moment_origin=np.asarray(origin, np.float64) - tracer.origin, frame_origin=tracer.origin.copy())
 
 
@@ -339,27 +438,41 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
     """(L, H, W) float32: 1 where light l is unoccluded from the G-buffer point, else 0.
 
     Origins are offset along the geometric normal toward the light's side; the ray ends short of
-    the light by the same offset (embreex has no tnear)."""
+    the light by the same offset (embreex has no tnear).
+
+    Set up in float32 (3, n) planes relative to the frame origin, like the G-buffer itself (Embree
+    takes float32 rays anyway): at 64 x 64 pixels ~0.15 ms of numpy per light instead of ~0.65 ms
+    with float64 (n, 3) rows, whose per-row reductions and broadcasts run inner loops of 3."""
     h, w = gbuf.material.shape
     valid = gbuf.material.reshape(-1) >= 0
-    p = gbuf.position.reshape(-1, 3)[valid].astype(np.float64) + gbuf.frame_origin
-    ng = gbuf.geo_normal.reshape(-1, 3)[valid].astype(np.float64)
-    eps = tracer.epsilon
+    every = bool(valid.all())
+    p, ng = gbuf.position.reshape(-1, 3), gbuf.geo_normal.reshape(-1, 3)
+    if not every:
+        p, ng = p[valid], ng[valid]
+    p, ng = np.ascontiguousarray(p.T), np.ascontiguousarray(ng.T)
+    fo = np.asarray(gbuf.frame_origin, np.float64)
+    eps = np.float32(tracer.epsilon)
     out = np.zeros((len(scene.lights), h * w), np.float32)
     for i, light in enumerate(scene.lights):
         if isinstance(light, DirectionalLight):
-            wl = np.broadcast_to(-light.direction, p.shape)
-            far = np.full(len(p), 1e30)
+            wl = -np.asarray(light.direction, np.float32)
+            o = p + np.where(wl @ ng >= 0, eps, -eps) * ng
+            wl, far = np.broadcast_to(wl, (p.shape[1], 3)), np.float32(1e30)
         else:
-            wl = light.position - p
-            far = np.linalg.norm(wl, axis=1)
-            wl = wl / np.maximum(far, 1e-30)[:, None]
-        side = np.where(np.sum(ng * wl, axis=1) >= 0, 1.0, -1.0)[:, None]
-        o = p + side * ng * eps
-        if not isinstance(light, DirectionalLight):
-            far = np.linalg.norm(light.position - o, axis=1) - eps
-        vis = tracer.visible(o, wl, np.maximum(far, 0.0))
-        out[i, valid] = vis
+            lp = (np.asarray(light.position, np.float64) - fo).astype(np.float32)[:, None]
+            wl = lp - p
+            wl /= np.maximum(np.sqrt(_dot(wl, wl)), np.float32(1e-30))
+            o = p + np.where(_dot(ng, wl) >= 0, eps, -eps) * ng
+            t = lp - o
+            far = np.maximum(np.sqrt(_dot(t, t)) - eps, np.float32(0))
+            wl = wl.T
+        world = np.empty((o.shape[1], 3))   # visible() takes world rays (and subtracts fo again)
+        np.add(o, fo[:, None], out=world.T)
+        vis = tracer.visible(world, wl, np.broadcast_to(far, o.shape[1:]))
+        if every:
+            out[i] = vis
+        else:
+            out[i, valid] = vis
     return out.reshape(len(scene.lights), h, w)
 
 

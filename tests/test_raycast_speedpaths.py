@@ -1,0 +1,75 @@
+"""raycast.py's fast host paths give what the plain ones give (float32 rounding at most)."""
+import numpy as np
+import pytest
+
+import vsgl_cl
+from vsgl_cl import raycast
+from scenes_util import LIGHTS, glossy_room, scene
+
+
+def _spheres(off=0.0):
+    """Smooth (interpolated) normals, flat quads, and rays that miss everything."""
+    c = lambda *p: [x + off for x in p]
+    objs = [{"type": "sphere", "center": c(0, 0.5, 0), "radius": 0.5, "material": "white"},
+            {"type": "quad", "origin": c(-1, 0, -1), "edge1": [0, 0, 2], "edge2": [2, 0, 0], "material": "white"}]
+    cam = {"position": c(0, 1.2, 2.5), "look_at": c(0, 0.4, 0), "fov_y_deg": 60, "resolution": [40, 32]}
+    return scene([{"type": "point", "position": c(0.5, 2, 0.5), "intensity": [1, 1, 1]}], objs, camera=cam)
+
+
+def test_embreex_reads_broadcast_and_strided_rays():
+    """Tracer._relative32/_dirs32 hand embreex broadcast (stride-0) arrays without copying them."""
+    s = vsgl_cl.load_scene(_spheres())
+    t = raycast.Tracer(s)
+    try:
+        o, d = raycast.camera_rays(s)
+        o32 = t._relative32(o)
+        d32 = t._dirs32(d)
+        assert o32.strides[0] == 0
+        got = t._embree.run(o32, d32, output=1)
+        want = t._embree.run(np.ascontiguousarray(o32), d32, output=1)
+        for k in ("primID", "u", "v", "tfar"):
+            np.testing.assert_array_equal(got[k], want[k])
+        wide = np.empty((len(d32), 6), np.float32)
+        wide[:, ::2] = d32
+        got = t._embree.run(np.ascontiguousarray(o32), wide[:, ::2], output=1)
+        np.testing.assert_array_equal(got["primID"], want["primID"])
+    finally:
+        t.close()
+
+
+@pytest.mark.parametrize("off", [0.0, 1e4])
+def test_float32_surface_matches_float64_surface(off):
+    s = vsgl_cl.load_scene(_spheres(off))
+    t = raycast.Tracer(s)
+    try:
+        o, d = raycast.camera_rays(s)
+        hit, pos, ns, ng, mat = t.surface(o, d)
+        hit32, pos32, ns32, ng32, mat32, cos = t._surface32(o, d)
+        assert 0 < hit.sum() < len(hit)   # both hits and misses
+        np.testing.assert_array_equal(hit32, hit)
+        np.testing.assert_array_equal(mat32, mat)
+        h = hit
+        scale = np.max(np.abs(pos[h] - t.origin))
+        np.testing.assert_allclose(pos32.T[h], pos[h] - t.origin, rtol=0, atol=4 * 2.0 ** -24 * scale)
+        np.testing.assert_allclose(ns32.T[h], ns[h], rtol=0, atol=4e-7)
+        np.testing.assert_allclose(ng32.T[h], ng[h], rtol=0, atol=4e-7)
+        np.testing.assert_allclose(cos[h], np.abs(np.sum(ng[h] * d[h], axis=1)), rtol=0, atol=4e-7)
+    finally:
+        t.close()
+
+
+@pytest.mark.parametrize("chunk", [raycast._CHUNK, 257])
+def test_one_chunk_and_many_chunks_agree(monkeypatch, chunk):
+    s = vsgl_cl.load_scene(glossy_room(LIGHTS["spot"], res=48))
+    t = raycast.Tracer(s)
+    try:
+        base = raycast.render_gbuffer(s, t), raycast.light_visibility(s, t, raycast.render_gbuffer(s, t))
+        monkeypatch.setattr(raycast, "_CHUNK", chunk)
+        gb = raycast.render_gbuffer(s, t)
+        for f in ("position", "normal", "geo_normal", "material", "view_dir"):
+            a = getattr(gb, f)
+            assert a.flags.c_contiguous and a.dtype == getattr(base[0], f).dtype
+            np.testing.assert_array_equal(a, getattr(base[0], f))
+        np.testing.assert_array_equal(raycast.light_visibility(s, t, gb), base[1])
+    finally:
+        t.close()
