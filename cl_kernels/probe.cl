@@ -28,6 +28,7 @@ __kernel void probe_sg(int n, int op, __global const float *a, __global const fl
         case 4: r = vmf_hemisphere_fraction(x, y); break;
         case 5: r = vmf_sharpness_to_axis_length(x); break;
         case 6: r = vmf_axis_length_to_sharpness(x); break;
+        case 8: r = sg_emission_at(sg_emission_of(y), x); break;
         default: r = sg_expm1_over_x(x); break;
     }
     VSTORE(r, i, out);

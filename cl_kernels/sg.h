@@ -115,23 +115,35 @@ inline void sg_cosine_bounds(real lam, real *up, real *lo) {
 }
 
 /* Psi(z, lam) = (1/pi) int G(w; xi, lam) max(n.w, 0) dw with z = n.xi, the accurate form of
-   Tokuyoshi et al. 2024 (§5.3c): 2 [L + (U - L) f(z, lam)]. */
-inline real sg_clamped_cosine_accurate(real z, real lam) {
+   Tokuyoshi et al. 2024 (§5.3c): 2 [L + (U - L) f(z, lam)]. Its factors that depend on lam alone
+   (sg_psi_of) are kept apart, so a lobe of fixed sharpness pays only the z part (sg_psi_at). */
+typedef struct { real t, erfc_t, inv_t, up, lo; } sg_psi;
+
+inline sg_psi sg_psi_of(real lam) {
     const float A = 2.7360831611272558f, B = 17.021297781741875f, C = 4.0100826728510421f,
                 D = 15.219156263147211f, E = 76.087896272360737f;
-    z = pm_clamp(z, -1.0f, 1.0f);
+    sg_psi p;
     /* lam sqrt(((lam + A) lam + B) / 2 / (((lam + C) lam + D) lam + E)) divided through by lam^2,
        so nothing overflows up to FLT_MAX (the cubic did above ~7e12). Below lam = 1e-18, where
        E/lam^2 would overflow, t < 1e-4 and the t -> 0 branch is taken whatever l is. */
     real l = pm_max(lam, 1e-18f), il = 1.0f / l;
-    real t = sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
-    real tz2 = t * t * z * z;
-    real f = 0.5f * (z * pm_erfc(-t * z) + pm_erfc(t))
-             - pm_exp(-tz2) * pm_expm1(t * t * (z * z - 1.0f)) / (2.0f * sqrt(M_PI_F) * pm_max(t, FLT_MIN));
+    p.t = sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
+    p.erfc_t = pm_erfc(p.t);
+    p.inv_t = 1.0f / (2.0f * sqrt(M_PI_F) * pm_max(p.t, FLT_MIN));
+    sg_cosine_bounds(lam, &p.up, &p.lo);
+    return p;
+}
+
+inline real sg_psi_at(sg_psi p, real z) {
+    z = pm_clamp(z, -1.0f, 1.0f);
+    real t = p.t, tz2 = t * t * z * z;
+    real f = 0.5f * (z * pm_erfc(-t * z) + p.erfc_t) - pm_exp(-tz2) * pm_expm1(t * t * (z * z - 1.0f)) * p.inv_t;
     f = pm_select(pm_clamp(f, 0.0f, 1.0f), 0.5f * (1.0f + z), t < SG_TINY_T);
-    real up, lo;
-    sg_cosine_bounds(lam, &up, &lo);
-    return 2.0f * (lo + (up - lo) * f);
+    return 2.0f * (p.lo + (p.up - p.lo) * f);
+}
+
+inline real sg_clamped_cosine_accurate(real z, real lam) {
+    return sg_psi_at(sg_psi_of(lam), z);
 }
 
 /* Cheap Psi: max(cos, 0) ~ G(w; n, 2) and the Iwasaki product-integral approximation (§5.3a):
@@ -173,6 +185,34 @@ inline real vmf_sharpness_to_axis_length(real lam) {
     }
     r = pm_select(r, pm_clamp(1.0f - e, 0.0f, 1.0f), lam > SG_BANERJEE_SPLIT);
     return pm_select(r, (real)1.0f, lam > SG_BANERJEE_CUTOFF);
+}
+
+/* Horizon-clipped diffuse emission (option diffuse_emission = "clamped_cosine"): the vMF fit of
+   §2.4 emits e^-2lam of its peak behind the reflector and 10% at its horizon, which lights
+   receivers coplanar with a lit surface. A diffuse lobe (xi_v, lam_v) stands for Lambert emitters
+   whose normals follow a vMF of sharpness kappa, axis length r_n = r_v / SG_LAMBERT_AXIS_LENGTH
+   (each texel adds r_L n to the lobe's moment, §3.1). Their mean intensity P Psi(z, kappa) /
+   int G(kappa) at the emission cosine z = xi_v.e is exactly P max(z, 0) / pi for one texel or a
+   plane (kappa -> inf), 0 behind it, and tends to the vMF fit as the normals spread (lam -> 0).
+   sg_emission_at returns its ratio to the vMF fit P G(e; xi_v, lam_v) / int G(lam_v); the lobe's
+   incoming radiance (§5.1) is scaled by it at e = -xi_p, the direction from the VSGL mean. A lobe
+   sharper than one texel's (only a user-built VSGLSet has one) gets one texel's ratio: bounded
+   (<= 1.4), still 0 behind the horizon. */
+typedef struct { sg_psi psi; real ratio, lam_v; } sg_emission;
+
+inline sg_emission sg_emission_of(real lam_v) {
+    sg_emission e;
+    lam_v = pm_min(lam_v, SG_LAMBERT_SHARPNESS);
+    real rn = pm_min(vmf_sharpness_to_axis_length(lam_v) * (1.0f / SG_LAMBERT_AXIS_LENGTH), 1.0f);
+    real kappa = vmf_axis_length_to_sharpness(rn);
+    e.psi = sg_psi_of(kappa);
+    e.ratio = sg_integral(lam_v) / sg_integral(kappa);
+    e.lam_v = lam_v;
+    return e;
+}
+
+inline real sg_emission_at(sg_emission e, real z) {
+    return e.ratio * sg_psi_at(e.psi, z) * pm_exp(e.lam_v * (1.0f - z));   /* e^(2 lam_v) <= 98 */
 }
 
 /* ---------------------------------------------------------------------------------------- */

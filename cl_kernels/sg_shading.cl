@@ -3,7 +3,9 @@
    uniform scalars broadcast over the lanes. VSGL records as in vsgl_generate.cl.
 
    Build options: DIFFUSE_METHOD 0 = accurate (Tokuyoshi 2024, §5.3c), 1 = sg_cosine (§5.3a);
-   GLOSSY_METHOD 0 = ndf_filtering (§5.4c), 1 = asg (§5.4b); HAVE_GLOSSY_RECEIVERS,
+   GLOSSY_METHOD 0 = ndf_filtering (§5.4c), 1 = asg (§5.4b); DIFFUSE_EMISSION 0 = the vMF fit of
+   §2.4, 1 = horizon-clipped (sg.h sg_emission_at, its per-VSGL factors
+   from sg_emission, built with VW = 1); HAVE_GLOSSY_RECEIVERS,
    HAVE_DIFFUSE_LOBES, HAVE_SPECULAR_LOBES 0 compile those paths out (vsgl_cl.effects). */
 #include "common.h"
 #include "sg.h"
@@ -14,14 +16,19 @@
 #ifndef GLOSSY_METHOD
 #define GLOSSY_METHOD 0
 #endif
+#ifndef DIFFUSE_EMISSION
+#define DIFFUSE_EMISSION 0
+#endif
 
 #define VSGL_STRIDE 5
+#define EMISSION_STRIDE 2   /* float4 per VSGL: (t, erfc t, inv_t, up) (lo, ratio, lam_v, 0) */
 
 /* One lobe's contribution per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3),
    glossy += amp L_s/C_in (x k_s later, §5.4). `pos`: the VSGL's positional part, shared by its
-   two lobes. */
-inline void shade_lobe(sg_position pos, float4 lobe, float3 c, sg_frame f, real3 *sum_d, real3 *sum_s) {
+   two lobes; `scale` multiplies the lobe's radiance. */
+inline void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_frame f, real3 *sum_d, real3 *sum_s) {
     sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
+    L.amp *= scale;
 #if DIFFUSE_METHOD == 0
     real td = L.amp * sg_clamped_cosine_accurate(r3_dot(f.n, L.axis), L.lam);
 #else
@@ -43,10 +50,19 @@ inline void shade_lobe(sg_position pos, float4 lobe, float3 c, sg_frame f, real3
 #endif
 }
 
+/* One VSGL's sg_emission, written by sg_emission_prepare. */
+inline sg_emission load_emission(__global const float4 *p) {
+    float4 a = p[0], b = p[1];
+    sg_emission e;
+    e.psi.t = a.x; e.psi.erfc_t = a.y; e.psi.inv_t = a.z; e.psi.up = a.w;
+    e.psi.lo = b.x; e.ratio = b.y; e.lam_v = b.z;
+    return e;
+}
+
 __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __global const float *normal,
                        __global const float *view, __global const int *material,
                        __global const float4 *materials, __global const float4 *vsgl,
-                       __global float *out_diffuse, __global float *out_glossy) {
+                       __global const float4 *emission, __global float *out_diffuse, __global float *out_glossy) {
     int i = get_global_id(0);
     if (i * VW >= npix) return;
     real_material m = load_materials(materials, material, i);
@@ -59,11 +75,19 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
         sg_position pos = sg_position_of(g.xyz, g.w, x);
 #if HAVE_DIFFUSE_LOBES
         float3 cd = v[2].xyz;
-        if (cd.x + cd.y + cd.z > 0.0f) shade_lobe(pos, v[1], cd, f, &sum_d, &sum_s);
+        if (cd.x + cd.y + cd.z > 0.0f) {
+            float4 ld = v[1];
+#if DIFFUSE_EMISSION == 1   /* the emission cosine toward x: -xi_v.xi_p */
+            real clip = sg_emission_at(load_emission(emission + EMISSION_STRIDE * k), -r3_dot(r3s(ld.xyz), pos.xi_p));
+#else
+            real clip = 1.0f;
+#endif
+            shade_lobe(pos, ld, cd, clip, f, &sum_d, &sum_s);
+        }
 #endif
 #if HAVE_SPECULAR_LOBES
         float3 cs = v[4].xyz;
-        if (cs.x + cs.y + cs.z > 0.0f) shade_lobe(pos, v[3], cs, f, &sum_d, &sum_s);
+        if (cs.x + cs.y + cs.z > 0.0f) shade_lobe(pos, v[3], cs, 1.0f, f, &sum_d, &sum_s);
 #endif
     }
     /* Radiance beyond FLT_MAX saturates there (sums of non-negative terms reach +inf at worst,
@@ -76,3 +100,15 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
                 m.ks.z * pm_min(sum_s.z, FLT_MAX) * ok), i, npix, out_glossy);
 #endif
 }
+
+#if VW == 1
+/* The per-VSGL factors of the horizon-clipped diffuse emission (sg.h sg_emission_of), once per
+   VSGL rather than once per pixel. */
+__kernel void sg_emission_prepare(int nvsgl, __global const float4 *vsgl, __global float4 *out) {
+    int k = get_global_id(0);
+    if (k >= nvsgl) return;
+    sg_emission e = sg_emission_of(vsgl[VSGL_STRIDE * k + 1].w);
+    out[EMISSION_STRIDE * k] = (float4)(e.psi.t, e.psi.erfc_t, e.psi.inv_t, e.psi.up);
+    out[EMISSION_STRIDE * k + 1] = (float4)(e.psi.lo, e.ratio, e.lam_v, 0.0f);
+}
+#endif

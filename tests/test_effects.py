@@ -76,7 +76,7 @@ def test_skipped_stages_do_not_run_in_a_diffuse_only_scene():
     d = dict(VARIANTS)["no_glossy"]
     la, ba, fa, r = _launch_and_bytes(d, "auto")
     ll, bl, fl, _ = _launch_and_bytes(d, "all")
-    shade = [x for x in la if x[0] == "sg_shading"]
+    shade = [x for x in la if x[2] == "sg_shade"]
     assert len(shade) == 1 and shade[0][3]["HAVE_GLOSSY_RECEIVERS"] == 0 and shade[0][3]["HAVE_SPECULAR_LOBES"] == 0
     assert all(x[3].get("HAVE_SPECULAR_LOBES", 1) == 0 for x in la if x[0] in ("mip_moments", "mip_reduce", "vsgl_generate"))
     assert all(x[3].get("HAVE_SPECULAR_LOBES", 1) == 1 for x in ll if x[0] in ("mip_moments", "sg_shading"))

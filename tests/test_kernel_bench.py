@@ -40,13 +40,17 @@ def test_op_counts_match_hand_counts(counts, fn):
 
 def test_op_count_per_pair_is_two_lobes_plus_lobe_tests(counts):
     # the loop body: the VSGL's positional part (once), two lobe tests `c.x + c.y + c.z > 0`
-    # (2 adds each) and two shade_lobe calls
+    # (2 adds each), the diffuse lobe's emission clip (-dot 6 + sg_emission_at) and two shade_lobe calls
     f = {k: kb.flops(v) for k, v in counts["functions"].items()}
-    assert kb.flops(counts["per_pair"]) == f["sg_position_of"] + 2 * kb.flops(counts["per_lobe"]) + 4
-    assert counts["per_pair"]["cmp"] == 2 * counts["per_lobe"]["cmp"] + 2
-    # shade_lobe = sg_incoming_lobe + Psi(dot(n, axis) 5) + glossy term
+    assert kb.flops(counts["per_pair"]) == (f["sg_position_of"] + 2 * kb.flops(counts["per_lobe"]) + 4
+                                            + 6 + f["sg_emission_at"])
+    assert counts["per_pair"]["cmp"] == 2 * counts["per_lobe"]["cmp"] + 2 + counts["functions"]["sg_emission_at"]["cmp"]
+    # sg_emission_at = ratio * Psi_at * exp(lam (1 - z)): 3 mul, sub, exp
+    assert f["sg_emission_at"] == f["sg_psi_at"] + 5
+    # shade_lobe = amp * scale 1 + sg_incoming_lobe + Psi(dot(n, axis) 5) + glossy term
     #              + 2 x (amp * 1 + (t * c) 3 + r3_add 3) + the fmin capping the glossy term at FLT_MAX
-    assert f["shade_lobe"] == f["sg_incoming_lobe"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"] + 2 * 7 + 1
+    assert f["sg_clamped_cosine_accurate"] == f["sg_psi_of"] + f["sg_psi_at"]
+    assert f["shade_lobe"] == 1 + f["sg_incoming_lobe"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"] + 2 * 7 + 1
 
 
 def test_op_counter_folds_constants_and_skips_integer_arithmetic():
@@ -66,7 +70,7 @@ def test_op_counter_folds_constants_and_skips_integer_arithmetic():
 
 
 def test_preprocessor_follows_the_build_configuration():
-    cheap = kb.shading_op_counts({"DIFFUSE_METHOD": 1, "HAVE_GLOSSY_RECEIVERS": 0})
+    cheap = kb.shading_op_counts({"DIFFUSE_METHOD": 1, "HAVE_GLOSSY_RECEIVERS": 0, "DIFFUSE_EMISSION": 0})
     assert "erfc" not in cheap["per_pair"] and "erf" not in cheap["per_pair"]
     assert kb.flops(cheap["per_pair"]) < kb.flops(kb.shading_op_counts()["per_pair"]) / 3
 
@@ -84,6 +88,7 @@ def _inputs(seed, hard):
     mean = rng.uniform(-1, 1, (K, 3))
     var = 10 ** rng.uniform(-4, -1, K)
     lam_d, lam_s = np.full(K, 2.292504), 10 ** rng.uniform(0, 3, K)
+    lam_d[K // 2:] = rng.uniform(0.05, 2.29, K - K // 2)   # merged lobes: wider normal distributions
     cd, cs = rng.uniform(0, 2, (K, 3)), rng.uniform(0, 2, (K, 3))
     x = rng.uniform(-1.5, 1.5, (N, 3))
     n = _unit(rng.normal(size=(N, 3)))
@@ -108,13 +113,15 @@ def _inputs(seed, hard):
 TOLERANCE = 1e-4
 
 
+@pytest.mark.parametrize("emission", ["clamped_cosine", "vmf"])
 @pytest.mark.parametrize("hard", [False, True], ids=["typical", "hard"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_numpy_shading_equals_opencl(seed, hard):
+def test_numpy_shading_equals_opencl(seed, hard, emission):
     vs, x, n, v, kd, ks, rough = _inputs(seed, hard)
-    d, s = sgmath.shade_points(vs, x, n, v, kd, ks, rough, split=True)
+    d, s = sgmath.shade_points(vs, x, n, v, kd, ks, rough, split=True, diffuse_emission=emission)
     alpha = np.maximum(rough.astype(np.float32) ** 2, np.float32(2.0 ** -31))
-    nd, ns = kb.numpy_shade(vs.pack().reshape(-1, 5, 4), x, n, v, kd, ks, alpha)
+    nd, ns = kb.numpy_shade(vs.pack().reshape(-1, 5, 4), x, n, v, kd, ks, alpha,
+                            clamped_emission=emission == "clamped_cosine")
     assert nd.dtype == np.float32 and ns.dtype == np.float32
     assert np.all(np.isfinite(nd)) and np.all(np.isfinite(ns))
     cmp = kb.compare_shading((nd, ns), (d, s))

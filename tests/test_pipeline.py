@@ -59,25 +59,28 @@ def test_every_mode_and_method_renders_finite_non_negative(scene_renderer, sampl
 
 
 # Energy of the VSGL image at the finest level (every texel a VSGL) over the VPL image, per
-# scene, with the bound the test holds it to (measured at 32^2 pixels and RSM 32: 1.06, 1.03,
-# 1.03, 0.99, 1.07, 1.14). VSGLs and VPLs share the RSM, the flux and the absence of
-# visibility; what remains is the SG fit of each texel's lobes (a vMF for the Lambert lobe,
-# which sends ~10% of its peak toward the horizon and 1% backwards, §2.4), the SG receiver
-# integrals (§5.3c, §5.4c) and light reaching receivers coplanar with, or close behind, a lit
-# reflector (§8.3).
-# mesh_torus_knot (1.141) is all coplanar leak on its lit floor (bench/vpl_convergence.py):
-# the floor's pixels carry +14.6% of the VPL image and every other receiver -0.5% (the knot's own
-# tubes 0.99), and the floor alone under the same light gives a VSGL image of 3.4% of its direct
-# light on exactly those pixels (+15.1% of the knot's VPL image) where the VPL image is exactly 0:
-# coplanar texels exchange no light, but a finest-level VSGL spreads its texel over a Gaussian of
-# variance A_p/12 (§3.5) that §5.1 places on a sphere around the receiver, half above the
-# receiver's horizon, and toward there (at and below its own horizon) the vMF Lambert lobe still
-# emits e^-2.29 = 10% of its peak (§2.4), where a clamped cosine emits nothing. The leak is
-# scale-free (3.1%, 3.4%, 3.6% of the floor's direct light at RSM 16, 32, 64), so no VSGL count or
-# RSM resolution removes it: the knot's ratio is 1.25, 1.14, 1.12, 1.10 at RSM 16, 32, 64, 128
-# (bound 0.17). A property of the VSGL model, not a bug.
-ENERGY_BOUND = {"cornell_glossy": 0.10, "flashlight": 0.06, "diffuse_only": 0.06, "point_room": 0.06,
-                "sun_room": 0.12, "mesh_torus_knot": 0.17}
+# scene and diffuse emission, with the bound the test holds it to. VSGLs and VPLs share the RSM,
+# the flux and the absence of visibility; what remains is the SG fit of each texel's lobes, the SG
+# receiver integrals (§5.3c, §5.4c) and near-field light (§8.3).
+# - "clamped_cosine" (the default): measured at 32^2 pixels and RSM 32 as 1.055, 1.023, 1.020,
+#   1.006, 1.038, 1.070 (rmse over the mean 0.99, 0.10, 0.047, 0.025, 1.25, 1.09).
+# - "vmf", the paper's lobe (VSGL_MATH.md §2.4): 1.06, 1.03, 1.03, 0.99, 1.07, 1.14 (rmse 0.99,
+#   0.24, 0.15, 0.12, 1.28, 1.13). The vMF Lambert lobe sends ~10% of its peak toward its horizon
+#   and 1% backwards, so lit planes light themselves: mesh_torus_knot's excess (1.141) is all on
+#   its lit floor (bench/vpl_convergence.py): the floor's pixels carry +14.6% of the VPL image and
+#   every other receiver -0.5% (the knot's own tubes 0.99), and the floor alone under the same
+#   light gives a VSGL image of 3.4% of its direct light on exactly those pixels (+15.1% of the
+#   knot's VPL image) where the VPL image is exactly 0: coplanar texels exchange no light, but a
+#   finest-level VSGL spreads its texel over a Gaussian of variance A_p/12 (§3.5) that §5.1 places
+#   on a sphere around the receiver, half above the receiver's horizon, and toward there (at and
+#   below its own horizon) the vMF lobe still emits e^-2.29 = 10% of its peak. The leak is
+#   scale-free (3.1%, 3.4%, 3.6% of the floor's direct light at RSM 16, 32, 64), so no VSGL count
+#   or RSM resolution removes it: the knot's ratio is 1.25, 1.14, 1.12, 1.10 at RSM 16, 32, 64,
+#   128. The horizon-clipped lobe emits nothing behind a flat reflector (sg.h sg_emission_at), which
+#   removes this leak: 1.070, and every scene's rmse drops.
+# scene: (bound with "clamped_cosine", bound with "vmf")
+ENERGY_BOUND = {"cornell_glossy": (0.07, 0.10), "flashlight": (0.04, 0.06), "diffuse_only": (0.04, 0.06),
+                "point_room": (0.03, 0.06), "sun_room": (0.06, 0.12), "mesh_torus_knot": (0.09, 0.17)}
 # mirror_floor (roughness 0.02, alpha 4e-4) and caustic_ring (0.07, alpha 4.9e-3): each VPL's
 # near-mirror lobe lights a spot, and the mirror receiver shows each VPL as a highlight, far
 # smaller than a pixel, so the pixel-centre samples of the VPL image hit or miss them by chance:
@@ -94,20 +97,23 @@ ENERGY_BOUND = {"cornell_glossy": 0.10, "flashlight": 0.06, "diffuse_only": 0.06
 #   ratio is 1.04 at 1024^2, 1.02 at 2048^2 and at 4096^2 samples). As the VSGL count grows it goes
 #   0.27, 0.29, 0.57, 1.05 (4, 16, 64, all 256 VSGLs): coarse VSGLs average the concave ring's
 #   mirror lobes into wide ones that send most of the caustic elsewhere. The k_s = 0 rest is the
-#   floor's coplanar leak (as mesh_torus_knot's): VSGL 23x a VPL image that only the ring's 3%
+#   floor's coplanar leak with the vMF lobe (as mesh_torus_knot's): VSGL 23x a VPL image that only the ring's 3%
 #   diffuse albedo feeds. indirect_glossy (the ring reflecting the floor's VPLs at contact range)
 #   converges only beyond 2048^2 and differs in the near field (§8.3): 1.38 at RSM 16, 0.76 at 32.
-# - mirror_floor, the k_s = 0 rest at 32^2, RSM 32: 1.347, within [1, 1.40]. The excess is the
-#   coplanar leak of the lit back wall and floor (alone they show 0.0033 of VSGL light where their
-#   VPL image is 0; the scene's excess is 0.0030), and a leak only adds light: a ratio below 1 is
-#   an error, as is a lost factor 2 of the diffuse lobes (0.67). The specular part's VPL image has
+# - mirror_floor, the k_s = 0 rest at 32^2, RSM 32: 1.027 (rmse over the mean 0.094), within
+#   [0.97, 1.06]; with the vMF lobe 1.347 (rmse 0.585), within [1, 1.40]: the excess is the coplanar
+#   leak of the lit back wall and floor (alone they show 0.0033 of VSGL light where their VPL image
+#   is 0; the scene's excess is 0.0030), and a leak only adds light: a ratio below 1 is an error,
+#   as is a lost factor 2 of the diffuse lobes (0.67). The specular part's VPL image has
 #   not converged at 4096^2 (the floor's lobes light spots ~1e-3 wide): with 8192^2 samples (4x4
 #   offsets of 2048^2, 6-8 min) it settles to about +-5%, and VSGL/VPL is 1.04 (RSM 16) and 1.02
 #   (RSM 32) for the specular part of indirect_diffuse, 0.98 and 1.03 for indirect_glossy --
 #   stated, not tested.
-# scene: (material whose k_s splits the image, part held, pixels, VPL pixels, RSM, bounds)
-SHARP = {"caustic_ring": ("gold", "specular", 64, 512, 16, (0.94, 1.06)),
-         "mirror_floor": ("mirror_floor", "rest", 32, 32, 32, (1.0, 1.40))}
+# scene: (material whose k_s splits the image, part held, pixels, VPL pixels, RSM,
+#         bounds with "clamped_cosine", bounds with "vmf")
+SHARP = {"caustic_ring": ("gold", "specular", 64, 512, 16, (0.94, 1.06), (0.94, 1.06)),
+         "mirror_floor": ("mirror_floor", "rest", 32, 32, 32, (0.97, 1.06), (1.0, 1.40))}
+EMISSIONS = ("clamped_cosine", "vmf")
 
 
 def _without_specular(d, material):
@@ -127,10 +133,10 @@ def _energy_and_error(vpl, images):
     return {k: (img.sum() / vpl.sum(), np.sqrt(np.mean((img - vpl) ** 2)) / m) for k, img in images.items()}
 
 
-def _sharp_part(sid):
+def _sharp_part(sid, emission):
     """The SHARP scene's part (k_s split) for the VPL image and for the VSGL image at 16 VSGLs and
     at every texel: ({count: (energy ratio, rmse / mean)}, all-texel count)."""
-    material, part, res, vpl_res, rsm, _ = SHARP[sid]
+    material, part, res, vpl_res, rsm = SHARP[sid][:5]
     d = _small(SCENE_FILES[SCENE_IDS.index(sid)], res)
     counts = (16, rsm * rsm * 6)
     aov = "indirect_diffuse"
@@ -142,7 +148,8 @@ def _sharp_part(sid):
             d["camera"]["resolution"] = [n, n]
             with vsgl_cl.Renderer(d, rsm_resolution=rsm) as r:
                 if n == res:
-                    out.update({c: r.render("vsgl", vsgl_sampling="mip", vsgl_count=c).aovs[aov] for c in counts})
+                    out.update({c: r.render("vsgl", vsgl_sampling="mip", vsgl_count=c, diffuse_emission=emission)
+                                .aovs[aov] for c in counts})
                 if n == vpl_res:
                     out["vpl"] = _box(r.render("vpl").aovs[aov].astype(np.float64), vpl_res // res)
         return {k: v.astype(np.float64) for k, v in out.items()}
@@ -154,21 +161,41 @@ def _sharp_part(sid):
     return _energy_and_error(imgs.pop("vpl"), imgs), counts[-1]
 
 
-def test_vsgl_image_tends_to_the_vpl_image(scene_renderer):
+@pytest.mark.parametrize("emission", EMISSIONS)
+def test_vsgl_image_tends_to_the_vpl_image(scene_renderer, emission):
     sid, r = scene_renderer
+    e = EMISSIONS.index(emission)
     if sid in SHARP:
-        err, n = _sharp_part(sid)
-        low, high = SHARP[sid][-1]
-        what = f"{sid} ({SHARP[sid][1]} part of {SHARP[sid][0]}'s k_s)"
+        err, n = _sharp_part(sid, emission)
+        low, high = SHARP[sid][5 + e]
+        what = f"{sid} ({SHARP[sid][1]} part of {SHARP[sid][0]}'s k_s, {emission})"
     else:
         vpl = r.render("vpl").aovs["indirect"].astype(np.float64)
         n = RSM * RSM * 6
-        err = _energy_and_error(vpl, {c: r.render("vsgl", vsgl_sampling="mip", vsgl_count=c).aovs["indirect"]
-                                      .astype(np.float64) for c in (16, n)})
-        low, high, what = 1 - ENERGY_BOUND[sid], 1 + ENERGY_BOUND[sid], sid
+        err = _energy_and_error(vpl, {c: r.render("vsgl", vsgl_sampling="mip", vsgl_count=c, diffuse_emission=emission)
+                                      .aovs["indirect"].astype(np.float64) for c in (16, n)})
+        b = ENERGY_BOUND[sid][e]
+        low, high, what = 1 - b, 1 + b, f"{sid} ({emission})"
     energy, rmse = err[n]
     assert low <= energy <= high, f"{what}: energy ratio {energy:.3f} outside [{low:.2f}, {high:.2f}]"
     assert rmse <= err[16][1] + 1e-3, f"{what}: error grew with the VSGL count {err}"
+
+
+def test_a_lit_plane_does_not_light_itself():
+    """mesh_torus_knot's floor alone under its light: coplanar texels exchange no light, and the VPL
+    image is exactly 0. The vMF lobe's horizon leak (ENERGY_BOUND) lights it with 3.4% (every texel
+    a VSGL) and 3.3% (FIS, 256) of its direct light; the horizon-clipped lobe with 0.10% and 0.10%
+    (the one-texel normal sharpness rounds to ~1e7 rather than infinity). Held to >= 2% and
+    <= 0.2%."""
+    d = _small(SCENE_FILES[SCENE_IDS.index("mesh_torus_knot")], RES)
+    d["objects"] = [o for o in d["objects"] if o["type"] == "quad"][:1]
+    with vsgl_cl.Renderer(d, rsm_resolution=RSM) as r:
+        direct = r.render("direct").aovs["direct"].astype(np.float64).sum()
+        assert direct > 0 and r.render("vpl").aovs["indirect"].max() == 0
+        for sampling, count in (("mip", RSM * RSM), ("fis", 256)):
+            leak = {e: r.render("vsgl", vsgl_sampling=sampling, vsgl_count=count, diffuse_emission=e)
+                    .aovs["indirect"].astype(np.float64).sum() / direct for e in EMISSIONS}
+            assert leak["clamped_cosine"] <= 2e-3 and leak["vmf"] >= 2e-2, (sampling, leak)
 
 
 def test_every_shipped_scene_has_an_energy_bound():

@@ -818,3 +818,71 @@ def test_property_banerjee_round_trip(lams):
     d = 1.06 * L * 2.0 ** -25
     bound = 1e-6 * L + L * d / (1 - d) + 4 * FLT_MIN
     _assert_within("Banerjee round trip", back, L, bound, lam=L)
+
+
+# =========================================================================================== §2.4
+# The horizon-clipped diffuse emission (sg.h sg_emission_at, option diffuse_emission).
+LAMBERT_R = 0.5749255544   # SG_LAMBERT_AXIS_LENGTH: Banerjee^-1 of the one-texel lobe 2.292504
+EMISSION_LAMS = [0.0, 1e-4, 0.05, 0.3, 1.0, 1.7, 2.0, 2.2, 2.292504]
+
+
+def _emission_oracle(z, lam):
+    """float64: (Psi(z, kappa) / int G(kappa)) / (G(z; lam) / int G(lam)) with kappa the sharpness
+    of the normals (axis length r(lam) / LAMBERT_R), Psi by quadrature; kappa = inf (one texel, a
+    plane) gives max(z, 0) / pi exactly."""
+    r, _ = O.banerjee_axis_length(np.array([lam]))
+    rn = min(float(r[0]) / LAMBERT_R, 1.0)
+    vmf = np.exp(lam * (z - 1.0)) / float(O.sg_integral(lam))
+    if rn >= 1.0 - 1e-9:
+        return np.maximum(z, 0.0) / np.pi / vmf
+    kappa = float(O.banerjee_sharpness(rn))
+    return O.vec(O.clamped_cosine_quad, z, kappa) / float(O.sg_integral(kappa)) / vmf
+
+
+@pytest.mark.parametrize("lam", EMISSION_LAMS)
+def test_diffuse_emission_ratio_vs_quadrature(lam):
+    """Device ratio vs the float64 oracle, as the intensity it gives per unit flux, I = R G / int G
+    (the ratio itself divides Psi's below-horizon error by the small G there): Psi's §5.3c bound
+    (3e-3 above the horizon, 6.5e-3 near it, _psi_bound) relative, plus 3e-3 of the peak intensity
+    for the tails (Psi's absolute error below the horizon) and for the float32 kappa near r_n = 1
+    (one texel: 1e7 or 2^41, a smoothing of max(z, 0) over ~3e-4)."""
+    l32, l64 = _lam32(lam)
+    got = sgmath.diffuse_emission_ratio(Z32, np.full_like(Z32, l32)).astype(np.float64)
+    want = _emission_oracle(Z64, l64)
+    assert np.all(np.isfinite(got)) and np.all(got >= 0)
+    g = np.exp(l64 * (Z64 - 1.0)) / float(O.sg_integral(l64))
+    _assert_within(f"emission intensity {_lam_id(lam)}", got * g, want * g,
+                   6.5e-3 * want * g + 3e-3 * (want * g).max(), z=Z64)
+
+
+def test_diffuse_emission_of_one_texel_is_its_lambert_lobe():
+    """The lobe of one texel (lam 2.292504) emits nothing at or behind its horizon, where the
+    vMF fit sends 10% and 1% of its peak (§2.4), and keeps its flux: 2 pi int R G / int G dz = 1
+    (R = 1 is the vMF lobe; flux of the clipped lobe to the same 1e-3)."""
+    lam = f32(2.292504)
+    z = np.linspace(-1, 1, 20001)
+    r = sgmath.diffuse_emission_ratio(z.astype(f32), np.full(z.shape, lam)).astype(np.float64)
+    peak = r.max()
+    assert np.all(r[z <= 0] <= 1e-5 * peak), r[z <= 0].max()   # 1.7e-6 at z = 0 (kappa ~ 1e7)
+    np.testing.assert_allclose(r[z > 0.05], np.pi ** -1 * z[z > 0.05] * float(O.sg_integral(float(lam)))
+                               / np.exp(float(lam) * (z[z > 0.05] - 1)), rtol=1e-5)
+    for l in (lam, f32(1.0), f32(0.1)):
+        r = sgmath.diffuse_emission_ratio(z.astype(f32), np.full(z.shape, l)).astype(np.float64)
+        g = np.exp(float(l) * (z - 1)) / float(O.sg_integral(float(l)))
+        flux = 2 * np.pi * np.trapezoid(r * g, z)
+        assert abs(flux - 1) <= 1e-3 if l == lam else abs(flux - 1) <= 7e-3, (float(l), flux)
+
+
+def test_diffuse_emission_ratio_is_finite_for_any_lobe():
+    """User-built lobes may be sharper than a Lambert lobe (lam up to 2^41): they get one texel's
+    ratio, so it stays finite, within [0, 1.4] and 0 behind the horizon."""
+    lam = np.array([3.0, 10.0, 1e3, 2.0 ** 25, 2.0 ** 41], f32)
+    z, l = np.meshgrid(Z32, lam)
+    r = sgmath.diffuse_emission_ratio(z, l)
+    one = sgmath.diffuse_emission_ratio(Z32, np.full_like(Z32, f32(2.292504)))
+    assert np.all(np.isfinite(r)) and np.all(r >= 0) and r.max() <= 1.4
+    np.testing.assert_array_equal(r, np.broadcast_to(one, r.shape))
+    with pytest.raises(ValueError, match="lam"):
+        sgmath.diffuse_emission_ratio([0.5], [-1.0])
+    with pytest.raises(ValueError, match="cos_theta"):
+        sgmath.diffuse_emission_ratio([1.5], [1.0])

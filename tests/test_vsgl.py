@@ -156,53 +156,68 @@ def _points(n=64, seed=3):
     return x, nrm, v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
-def _point_light(x, nrm, mean, axis, lam, c):
-    """rho/pi * I(-xi_p) cos / d^2 for a VPL at `mean` with intensity c G(w; axis, lam), rho = 1."""
+def _point_light(x, nrm, mean, axis, lam, c, emission="vmf"):
+    """rho/pi * I(-xi_p) cos / d^2 for a VPL at `mean` with intensity c G(w; axis, lam) ("vmf"), or
+    with the same flux P = c int G in the Lambert lobe P max(axis.w, 0) / pi ("clamped_cosine",
+    the limit of one texel's horizon-clipped lobe), rho = 1."""
     d = mean - x
     d2 = np.sum(d * d, -1)
     xi = d / np.sqrt(d2)[:, None]
     cos = np.clip(np.sum(nrm * xi, -1), 0, None)
-    return (c * (sg(-xi, axis, lam) * cos / d2 / np.pi)[:, None])
+    if emission == "vmf":
+        inten = sg(-xi, axis, lam)
+    else:
+        inten = 2 * np.pi * -np.expm1(-2 * lam) / lam * np.clip(-xi @ axis, 0, None) / np.pi
+    return (c * (inten * cos / d2 / np.pi)[:, None])
 
 
+@pytest.mark.parametrize("emission", ["vmf", "clamped_cosine"])
 @pytest.mark.parametrize("method", ["accurate", "sg_cosine"])
-def test_small_far_vsgl_shades_like_a_point_light(method):
+def test_small_far_vsgl_shades_like_a_point_light(method, emission):
     """sigma/d ~ 3e-4: the SG position model is exact to (sigma/d)^2 (§5.1 table) and the accurate
     clamped-cosine integral is exact to rounding as lam_in -> inf (§5.3c): 1e-3. The cheap
-    sg_cosine replaces max(cos, 0) by G(w; n, 2), which is 10-20% off (§5.3a): held to 25%."""
+    sg_cosine replaces max(cos, 0) by G(w; n, 2), which is 10-20% off (§5.3a): held to 25%. The
+    clipped emission of one texel's lobe is its Lambert lobe (sg.h sg_emission_at)."""
     x, nrm, v = _points()
     mean = np.array([0.7, -0.4, 3.0])
     axis = _unit([-0.2, 0.1, -1.0])
     c = np.array([2.0, 1.0, 0.5])
-    want = _point_light(x, nrm, mean, axis, 2.292504, c)
+    want = _point_light(x, nrm, mean, axis, 2.292504, c, emission)
     got = sgmath.shade_points(_one_vsgl(mean, 1e-6, axis, 2.292504, c), x, nrm, v, [1, 1, 1], [0, 0, 0], 1.0,
-                              diffuse_method=method)
+                              diffuse_method=method, diffuse_emission=emission)
     np.testing.assert_allclose(got, want, rtol=1e-3 if method == "accurate" else 0.25)
 
 
-def test_vsgl_tends_to_its_vpl_as_the_variance_goes_to_zero():
+@pytest.mark.parametrize("emission", ["vmf", "clamped_cosine"])
+def test_vsgl_tends_to_its_vpl_as_the_variance_goes_to_zero(emission):
     x, nrm, v = _points()
     mean, axis, c = np.array([0.2, 0.1, 0.8]), _unit([0.1, -0.3, -1]), np.array([1.0, 1.0, 1.0])
-    want = _point_light(x, nrm, mean, axis, 2.292504, c)
+    want = _point_light(x, nrm, mean, axis, 2.292504, c, emission)
     errs = []
     for sigma in (0.3, 0.1, 0.03, 0.01, 0.003):
-        got = sgmath.shade_points(_one_vsgl(mean, sigma ** 2, axis, 2.292504, c), x, nrm, v, [1, 1, 1], [0, 0, 0], 1.0)
+        got = sgmath.shade_points(_one_vsgl(mean, sigma ** 2, axis, 2.292504, c), x, nrm, v, [1, 1, 1], [0, 0, 0], 1.0,
+                                  diffuse_emission=emission)
         errs.append(np.max(np.abs(got - want) / want))
     assert all(b < a for a, b in zip(errs, errs[1:])), errs
     assert errs[-1] < 1e-3 and errs[0] > 1e-2
 
 
-def test_vsgl_at_its_own_mean_is_bounded():
+@pytest.mark.parametrize("emission", ["vmf", "clamped_cosine"])
+def test_vsgl_at_its_own_mean_is_bounded(emission):
     """d = 0 (a shading point at the VSGL mean, §7 #10): finite, and equal to c/(2 pi var) Psi of
-    the lobe seen from the point."""
+    the lobe seen from the point, times the clipped emission's ratio at the emission cosine 0 (the
+    direction to a point at the mean is the zero vector): ~0 for one texel's lobe, whose own
+    plane it lights."""
     x = np.array([[0.0, 0.0, 0.0]])
     nrm = np.array([[0.0, 0.0, 1.0]])
     v = np.array([[0.0, 0.6, 0.8]])
     axis = np.array([0.0, 0.0, -1.0])
     vs = _one_vsgl([0, 0, 0], 0.01, axis, 2.292504, [1, 1, 1])
-    d, s = sgmath.shade_points(vs, x, nrm, v, [1, 1, 1], [0, 0, 0], 0.5, split=True)
+    d, s = sgmath.shade_points(vs, x, nrm, v, [1, 1, 1], [0, 0, 0], 0.5, split=True, diffuse_emission=emission)
     psi = sgmath.sg_clamped_cosine_integral(np.array([1.0]), np.array([2.292504]))
-    np.testing.assert_allclose(d[0], psi[0] / (2 * np.pi * 0.01), rtol=1e-5)
+    clip = 1.0 if emission == "vmf" else sgmath.diffuse_emission_ratio(0.0, 2.292504)
+    assert clip <= 1 and (emission == "vmf" or clip < 1e-3)
+    np.testing.assert_allclose(d[0], psi[0] / (2 * np.pi * 0.01) * clip, rtol=1e-5)
     assert np.all(np.isfinite(s))
 
 

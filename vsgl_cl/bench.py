@@ -128,6 +128,7 @@ def _config_rows(texels: int, quick: bool):
     rows.append(("vsgl two (2 per light)", "vsgl two", "vsgl", {"vsgl_sampling": "two"}))
     rows.append(("vsgl fis N=256 sg_cosine", "vsgl methods", "vsgl", {"vsgl_count": 256, "diffuse_method": "sg_cosine"}))
     rows.append(("vsgl fis N=256 asg", "vsgl methods", "vsgl", {"vsgl_count": 256, "glossy_method": "asg"}))
+    rows.append(("vsgl fis N=256 vmf emission", "vsgl methods", "vsgl", {"vsgl_count": 256, "diffuse_emission": "vmf"}))
     rows.append(("vsgl fis N=256 sg_cosine+asg", "vsgl methods", "vsgl",
                  {"vsgl_count": 256, "diffuse_method": "sg_cosine", "glossy_method": "asg"}))
     vcounts = (64, 256) if quick else (64, 256, 1024, 4096)

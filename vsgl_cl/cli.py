@@ -7,13 +7,13 @@ import argparse
 import os
 import sys
 
-from .scene import (DIFFUSE_METHODS, GLOSSY_METHODS, REFERENCE_STRATEGIES, SAMPLING_MODES, SceneError,
-                    validate_options)
+from .scene import (DIFFUSE_EMISSIONS, DIFFUSE_METHODS, GLOSSY_METHODS, REFERENCE_STRATEGIES, SAMPLING_MODES,
+                    SceneError, validate_options)
 
 # render option -> the command-line flag that sets it (so errors name what the user typed)
 _FLAGS = {"rsm_resolution": "--rsm", "vsgl_count": "--vsgls", "vsgl_sampling": "--sampling",
-          "diffuse_method": "--diffuse", "glossy_method": "--glossy", "reference_spp": "--spp",
-          "reference_strategy": "--reference-strategy",
+          "diffuse_method": "--diffuse", "glossy_method": "--glossy", "diffuse_emission": "--emission",
+          "reference_spp": "--spp", "reference_strategy": "--reference-strategy",
           "seed": "--seed", "fast_math": "--fast-math", "effects": "--effects"}
 
 
@@ -56,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--sampling", choices=SAMPLING_MODES, default=None, help="VSGL sampling mode")
     r.add_argument("--diffuse", choices=DIFFUSE_METHODS, default=None, help="SG diffuse method")
     r.add_argument("--glossy", choices=GLOSSY_METHODS, default=None, help="SG glossy method")
+    r.add_argument("--emission", choices=DIFFUSE_EMISSIONS, default=None,
+                   help="diffuse VSGL lobe: clipped at its reflectors' horizon (default) or the paper's vMF fit")
     r.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel")
     r.add_argument("--reference-strategy", choices=REFERENCE_STRATEGIES, default=None,
                    help="the reference's estimator: camera + lit points + light tracing by MIS (default), or "
@@ -113,7 +115,8 @@ def _render(a) -> int:
     if os.path.isdir(out):
         raise ValueError(f"--output: {out!r} is a folder")
     opts = {"rsm_resolution": a.rsm, "vsgl_count": a.vsgls, "vsgl_sampling": a.sampling,
-            "diffuse_method": a.diffuse, "glossy_method": a.glossy, "reference_spp": a.spp,
+            "diffuse_method": a.diffuse, "glossy_method": a.glossy, "diffuse_emission": a.emission,
+            "reference_spp": a.spp,
             "reference_strategy": a.reference_strategy,
             "seed": a.seed, "fast_math": a.fast_math, "effects": a.effects}
     opts = {k: v for k, v in opts.items() if v is not None}

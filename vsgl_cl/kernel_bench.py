@@ -478,7 +478,7 @@ def shading_op_counts(defines: dict | None = None) -> dict:
     (default: the pipeline default, accurate diffuse + NDF-filtering glossy, every path on).
     Returns {"per_pair": Counter (both lobes of one VSGL), "per_lobe": Counter (shade_lobe),
     "functions": {name: Counter} for the functions the loop calls}."""
-    d = {"VW": 16, "DIFFUSE_METHOD": 0, "GLOSSY_METHOD": 0, "HAVE_GLOSSY_RECEIVERS": 1,
+    d = {"VW": 16, "DIFFUSE_METHOD": 0, "GLOSSY_METHOD": 0, "DIFFUSE_EMISSION": 1, "HAVE_GLOSSY_RECEIVERS": 1,
          "HAVE_DIFFUSE_LOBES": 1, "HAVE_SPECULAR_LOBES": 1, **(defines or {})}
     text, macros = preprocess(kernel_sources(), d)
     # pmath.h's pm_* names count as the one built-in call each stands for, whichever form
@@ -488,7 +488,8 @@ def shading_op_counts(defines: dict | None = None) -> dict:
     oc = OpCounter(text, macros)
     fns = ["r3_dot", "r3_cross", "r3_normalize_or", "sg_expm1_over_x", "sg_integral", "sg_product", "sg_position_of",
            "sg_incoming_lobe",
-           "sg_hemi_factor", "vmf_hemisphere_fraction", "sg_cosine_bounds",
+           "sg_hemi_factor", "vmf_hemisphere_fraction", "sg_cosine_bounds", "sg_psi_of", "sg_psi_at",
+           "sg_emission_at",
            "sg_clamped_cosine_accurate" if d["DIFFUSE_METHOD"] == 0 else "sg_clamped_cosine_cheap"]
     if d["HAVE_GLOSSY_RECEIVERS"]:
         fns.append("sg_glossy_ndf" if d["GLOSSY_METHOD"] == 0 else "sg_glossy_asg")
@@ -816,7 +817,7 @@ _FLT_MIN = np.float32(np.finfo(np.float32).tiny)
 _FLT_MAX = np.float32(np.finfo(np.float32).max)
 
 
-def numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs=1 << 16):
+def numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs=1 << 16, clamped_emission=True):
     """The indirect light of cl_kernels/sg_shading.cl in vectorised numpy float32, written from
     VSGL_MATH.md §5.1 (incoming SG), §5.3c (accurate diffuse, Tokuyoshi 2024) and §5.4c
     (NDF-filtering glossy) with the stable forms and thresholds of sg.h (§7).
@@ -825,12 +826,33 @@ def numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs=1 << 16):
     positions, unit normals and unit view directions (toward the viewer); kd, ks: (N, 3); alpha:
     (N,) GGX alpha (already floored). Returns (diffuse, glossy) (N, 3) float32. Pixels are
     processed in blocks of about `chunk_pairs` pixel-VSGL pairs; lobes with zero intensity are
-    skipped as the kernel skips them."""
+    skipped as the kernel skips them. clamped_emission: the diffuse lobes' horizon-clipped emission
+    (DIFFUSE_EMISSION 1, sg.h sg_emission_at), else the vMF fit."""
     with np.errstate(all="ignore"):   # IEEE overflow to inf is part of the math, as on the device
-        return _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs)
+        return _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs, clamped_emission)
 
 
-def _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs):
+def _numpy_emission(lam):
+    """Per diffuse lobe: (kappa, ratio, clamped lam_v) of sg.h sg_emission_of, in float32 numpy."""
+    f = np.float32
+    lam = np.minimum(np.asarray(lam, f), f(2.292504))     # SG_LAMBERT_SHARPNESS
+    r = lam * (lam + 1) / ((lam + 2) * lam + 3)          # Banerjee^-1 by Newton (§1.7)
+    for _ in range(3):
+        g = r * (r * r - 3) + lam * ((1 - r) * (1 + r))
+        r = np.clip(r - g / (3 * r * r - 2 * lam * r - 3), 0, 1)
+    il = 1 / np.maximum(lam, f(1))
+    e = il - f(0.5) * il * il
+    for _ in range(2):
+        e = e - (lam * e * (2 - e) - (2 + e * e * (e - 3))) / (lam * (2 - 2 * e) + e * (6 - 3 * e))
+    r = np.where(lam > 8, np.clip(1 - e, 0, 1), r)
+    r = np.where(lam > f(2.0 ** 25), f(1), r)
+    rn = np.minimum(r * f(1 / 0.5749255544), f(1))
+    kappa = np.minimum(rn * (3 - rn * rn) / np.maximum((1 - rn) * (1 + rn), _FLT_MIN), f(2.0 ** 41))
+    integral = lambda l: np.where(l == 0, f(4 * math.pi), f(2 * math.pi) * (-np.expm1(-2 * l) / np.where(l == 0, f(1), l)))
+    return kappa, integral(lam) / integral(kappa), lam
+
+
+def _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs, clamped_emission):
     f = np.float32
     erf, erfc, _ = _erf_funcs()
     rec = np.asarray(records, f).reshape(-1, 5, 4)
@@ -881,6 +903,7 @@ def _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs):
         lo = np.where(lam <= 0.5, lo_t, e * (ex - e) / np.maximum(lam, _FLT_MIN))
         return 2 * (lo + (up - lo) * fz)
 
+    emission = _numpy_emission(rec[:, 1, 3]) if clamped_emission else None
     for p0 in range(0, N, max(1, chunk_pairs // K)):
         p1 = min(N, p0 + max(1, chunk_pairs // K))
         col = lambda a: tuple(a[p0:p1, i][:, None] for i in range(3))
@@ -929,6 +952,10 @@ def _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs):
             lam = lm
             log_a = -lv * lam_p * dot(dd, dd) / np.maximum(lm + lv + lam_p, _FLT_MIN)
             amp = np.exp(log_a) * inv_v * f(0.5 / math.pi)
+            if j == 1 and clamped_emission:                   # sg.h sg_emission_at at -xi_v.xi_p
+                kappa, ratio, le = (a[act][None, :] for a in emission)
+                z = -dot(xv, xp)
+                amp = amp * (ratio * psi_accurate(z, kappa) * np.exp(le * (1 - z)))
             td = amp * psi_accurate(dot(Nn, ax), lam)
             sum_d += td @ c[act]
             # §5.4c glossy by NDF filtering (sg.h sg_glossy_ndf)
@@ -1422,7 +1449,8 @@ def _run(P, pipe, say, t_start, quick):
 
     def numpy_run():
         t0 = time.perf_counter()
-        np_out["v"] = numpy_shade(pipe.records, hv["x"], hv["n"], hv["v"], kd, ks, alpha)
+        np_out["v"] = numpy_shade(pipe.records, hv["x"], hv["n"], hv["v"], kd, ks, alpha,
+                                  clamped_emission=bool(pipe.defines["DIFFUSE_EMISSION"]))
         return {"numpy": time.perf_counter() - t0}
 
     nt = interleave({"opencl": pipe.shade_runner(gbv, name="opencl"), "numpy": numpy_run}, P["numpy_runs"], warmup=0)

@@ -20,7 +20,8 @@ class Renderer:
     """Render a scene repeatedly on one OpenCL device.
 
     Options (each may also come from the scene's `render` block; see SCENE_FORMAT.md):
-    method, rsm_resolution, vsgl_count, vsgl_sampling, diffuse_method, glossy_method, vpl_count,
+    method, rsm_resolution, vsgl_count, vsgl_sampling, diffuse_method, glossy_method,
+    diffuse_emission, vpl_count,
     vpl_footprint, reference_spp, reference_strategy, reference_light_paths, seed, fast_math,
     effects. Invalid options raise ValueError naming the option."""
 

@@ -21,6 +21,9 @@ METHODS = ("direct", "vsgl", "vpl", "vpl_visibility", "reference")
 SAMPLING_MODES = ("mip", "fis", "modified_fis", "two")
 DIFFUSE_METHODS = ("accurate", "sg_cosine")
 GLOSSY_METHODS = ("ndf_filtering", "asg")
+# The diffuse VSGL lobe's emission: the vMF fit of the paper (VSGL_MATH.md §2.4) or the same lobe
+# clipped at its reflectors' horizon (cl_kernels/sg.h sg_lambert_clip).
+DIFFUSE_EMISSIONS = ("vmf", "clamped_cosine")
 EFFECTS_MODES = ("auto", "all")
 REFERENCE_STRATEGIES = ("mis", "camera", "light")   # vsgl_cl.reference's estimators
 
@@ -282,6 +285,8 @@ def validate_options(opts: Mapping[str, Any], path: str = "render", error=SceneE
                 v = _enum(v, p, DIFFUSE_METHODS)
             elif k == "glossy_method":
                 v = _enum(v, p, GLOSSY_METHODS)
+            elif k == "diffuse_emission":
+                v = _enum(v, p, DIFFUSE_EMISSIONS)
             elif k == "effects":
                 v = _enum(v, p, EFFECTS_MODES)
             out[k] = v
@@ -299,6 +304,7 @@ DEFAULT_OPTIONS = {
     "vsgl_sampling": "fis",
     "diffuse_method": "accurate",
     "glossy_method": "ndf_filtering",
+    "diffuse_emission": "clamped_cosine",
     "vpl_count": None,   # None: every RSM texel is a VPL; N: an importance-sampled subset
     "vpl_footprint": True,   # VPLs as discs of their texel's footprint (False: raw 1/d^2 sum)
     "reference_spp": 256,

@@ -67,7 +67,7 @@ def brdf(normal, wi, wo, diffuse, specular, roughness, smith="correlated") -> np
 
 # --------------------------------------------------------------------------- SG functions
 _OPS = {"sg_integral": 0, "accurate": 1, "sg_cosine": 2, "hemisphere": 3, "vmf_hemisphere": 4,
-        "to_axis_length": 5, "to_sharpness": 6, "expm1_over_x": 7}
+        "to_axis_length": 5, "to_sharpness": 6, "expm1_over_x": 7, "emission": 8}
 
 
 def _scalar_op(op: str, a, b=None, names=("x", "y")):
@@ -143,6 +143,15 @@ def vmf_axis_length_to_sharpness(r) -> np.ndarray:
     return _scalar_op("to_sharpness", r, names=("r", "r"))
 
 
+def diffuse_emission_ratio(cos_theta, lam) -> np.ndarray:
+    """The horizon-clipped emission of a diffuse VSGL lobe of sharpness lam (option
+    diffuse_emission="clamped_cosine", cl_kernels/sg.h sg_emission_at) over its vMF fit, at the
+    emission cosine cos_theta = axis.e: the Lambert lobe max(n.e, 0)/pi averaged over the vMF of
+    normals that lam implies (axis length Banerjee^-1(lam) / 0.5749), per unit flux, divided by
+    G(e; axis, lam) / int G. 0 behind a flat reflector (lam = 2.2925, one texel), 1 as lam -> 0."""
+    return _scalar_op("emission", _cos("cos_theta", cos_theta), _nonneg("lam", lam), ("cos_theta", "lam"))
+
+
 def _two_lobes(axis1, lam1, axis2, lam2):
     """Validate two SG lobes and upload them as padded SoA device buffers (axis1, lam1, axis2, lam2)."""
     a1 = _vec3("axis1", axis1)
@@ -180,13 +189,13 @@ def sg_product_integral(axis1, lam1, axis2, lam2, approximate: bool = False) -> 
 
 def shade_points(vsgls, positions, normals, view_dirs, diffuse, specular, roughness, *,
                  diffuse_method: str = "accurate", glossy_method: str = "ndf_filtering",
-                 smith: str = "correlated", split: bool = False):
+                 diffuse_emission: str = "clamped_cosine", smith: str = "correlated", split: bool = False):
     """Indirect radiance (N, 3) that `vsgls` (a VSGLSet) send toward `view_dirs` from arbitrary
     points, by the device's own shading kernel (cl_kernels/sg_shading.cl). view_dirs point from
     the surface toward the viewer; roughness is perceptual. With split=True returns
     (diffuse part, glossy part)."""
     from .generate import VSGLSet
-    from .scene import DIFFUSE_METHODS, GLOSSY_METHODS
+    from .scene import DIFFUSE_EMISSIONS, DIFFUSE_METHODS, GLOSSY_METHODS
     from .shading import shading_defines
 
     if not isinstance(vsgls, VSGLSet):
@@ -195,6 +204,8 @@ def shade_points(vsgls, positions, normals, view_dirs, diffuse, specular, roughn
         raise ValueError(f"diffuse_method: must be one of {DIFFUSE_METHODS}, got {diffuse_method!r}")
     if glossy_method not in GLOSSY_METHODS:
         raise ValueError(f"glossy_method: must be one of {GLOSSY_METHODS}, got {glossy_method!r}")
+    if diffuse_emission not in DIFFUSE_EMISSIONS:
+        raise ValueError(f"diffuse_emission: must be one of {DIFFUSE_EMISSIONS}, got {diffuse_emission!r}")
     if smith not in ("correlated", "separable"):
         raise ValueError(f"smith: must be 'correlated' or 'separable', got {smith!r}")
     x = _vec3("positions", positions)
@@ -219,7 +230,8 @@ def shade_points(vsgls, positions, normals, view_dirs, diffuse, specular, roughn
 
     rec = vsgls.pack() if len(vsgls) else np.zeros((5, 4), np.float32)
     d, s = shade(rt, gb, rt.buffer(mats.reshape(-1, 4) if n else np.zeros((2, 4), np.float32)), rt.buffer(rec),
-                 len(vsgls), shading_defines({"diffuse_method": diffuse_method, "glossy_method": glossy_method}))
+                 len(vsgls), shading_defines({"diffuse_method": diffuse_method, "glossy_method": glossy_method,
+                                  "diffuse_emission": diffuse_emission}))
     out_d = rt.unsoa(rt.read(d, (3 * npad,)), n)
     out_s = rt.unsoa(rt.read(s, (3 * npad,)), n)
     rt.events.clear()

@@ -6,11 +6,13 @@ import numpy as np
 
 DIFFUSE_CODES = {"accurate": 0, "sg_cosine": 1}
 GLOSSY_CODES = {"ndf_filtering": 0, "asg": 1}
+EMISSION_CODES = {"vmf": 0, "clamped_cosine": 1}
 
 
 def shading_defines(options: dict, effects=None) -> dict:
     d = {"DIFFUSE_METHOD": DIFFUSE_CODES[options["diffuse_method"]],
-         "GLOSSY_METHOD": GLOSSY_CODES[options["glossy_method"]]}
+         "GLOSSY_METHOD": GLOSSY_CODES[options["glossy_method"]],
+         "DIFFUSE_EMISSION": EMISSION_CODES[options.get("diffuse_emission", "clamped_cosine")]}
     if effects is not None:
         d.update(effects.defines())
     return d
@@ -20,8 +22,13 @@ def shade(rt, gb: dict, materials_buf, vsgl_buf, k: int, defines: dict):
     """Enqueue sg_shade over the uploaded G-buffer; returns (diffuse, glossy) SoA device buffers,
     glossy None where glossy receivers are compiled out."""
     n = gb["npad"]
+    emission = None
+    if defines.get("DIFFUSE_EMISSION") and k:
+        emission = rt.buffer(nbytes=k * 32)
+        rt.run("sg_shading", rt.kernel("sg_shading", "sg_emission_prepare", {**defines, "VW": 1}), (k,), None,
+               np.int32(k), vsgl_buf, emission)
     out_d = rt.buffer(nbytes=n * 12)
     out_s = rt.buffer(nbytes=n * 12) if defines.get("HAVE_GLOSSY_RECEIVERS", 1) else None
     rt.run("sg_shading", rt.kernel("sg_shading", "sg_shade", defines), (n // rt.vw,), None, np.int32(n),
-           np.int32(k), gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vsgl_buf, out_d, out_s)
+           np.int32(k), gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vsgl_buf, emission, out_d, out_s)
     return out_d, out_s

@@ -774,10 +774,12 @@ def gen_receivers(rng, n, mean, var, lobes, scale):
             rng.uniform(0, 1, (n, 3)).astype(f32), rng.uniform(0, 1, (n, 3)).astype(f32))
 
 
-def _shade(vs, x, nrm, v, kd, ks, rough, methods, smith):
+def _shade(vs, x, nrm, v, kd, ks, rough, methods, smith, emission="vmf"):
+    """shade_points split; the float64 model (shading_oracle.py) is of the vMF emission, so the
+    model checks pin it; check_emission ties the default horizon-clipped emission to it."""
     dm, gm = methods
     return sgmath.shade_points(vs, x, nrm, v, kd, ks, rough, diffuse_method=dm, glossy_method=gm, smith=smith,
-                               split=True)
+                               split=True, diffuse_emission=emission)
 
 
 class _ConstantSigns:
@@ -894,6 +896,48 @@ def pick_fallback(model, d, s):
 
 
 @_quiet
+def check_emission(rng, n, methods=METHODS[0], smith="correlated", scale=None):
+    """The horizon-clipped diffuse emission (the default) against the vMF one on the same hard inputs
+    (gen_vsgl, gen_receivers, plus 10% of receivers on the lobe's own horizon, (mu - x).axis = 0),
+    for a VSGL with its diffuse lobe alone: both parts finite and >= 0, and each equal to the vMF
+    part times sgmath.diffuse_emission_ratio at the emission cosine z = -axis.(mu - x)/|mu - x| (0 at
+    d = 0), within 1e-4 relative + 2e-5 of the vMF part (z's float32 rounding times R's slope, <= ~9
+    at the horizon) + 1e-37 (subnormal products). Results at or beyond FLT_MAX / 2 are skipped
+    (the sums saturate there in a different order)."""
+    dm, gm = methods
+    rep = Report(f"emission[{dm},{gm},{smith}]")
+    if scale is None:
+        scale = 10.0 ** rng.uniform(-6, 6)
+    mean, var, lobes = gen_vsgl(rng, scale)
+    lobes = [lobes[0], (lobes[1][0], lobes[1][1], np.zeros(3))]
+    if not np.sum(lobes[0][2]) > 0:
+        lobes[0] = (lobes[0][0], lobes[0][1], np.ones(3))
+    vs = one_vsgl(mean, var, lobes)
+    x, nrm, v, rough, kd, ks = gen_receivers(rng, n, mean, var, lobes, scale)
+    axis = vs.diffuse.axis[0].astype(np.float64)
+    flat = rng.random(n) < 0.1
+    t = unit(np.cross(axis, rng.normal(size=(n, 3))))
+    d = scale * 10.0 ** rng.uniform(-6, 3, n)
+    x = np.where(flat[:, None], (mean - d[:, None] * t).astype(f32), x)
+    got = _shade(vs, x, nrm, v, kd, ks, rough, methods, smith, "clamped_cosine")
+    ref = _shade(vs, x, nrm, v, kd, ks, rough, methods, smith, "vmf")
+    dv = vs.mean[0].astype(np.float64) - x.astype(np.float64)
+    dist = np.linalg.norm(dv, axis=1)
+    z = np.where(dist > 0, -(dv @ axis) / np.where(dist > 0, dist, 1.0), 0.0)
+    r = sgmath.diffuse_emission_ratio(np.clip(z, -1, 1).astype(f32), np.full(n, vs.diffuse.sharpness[0]))
+    r = r.astype(np.float64)[:, None]
+    cols = dict(x=x, normal=nrm, view=v, roughness=rough, z=z, lam_d=np.full(n, vs.diffuse.sharpness[0]),
+                variance=np.full(n, vs.variance[0]))
+    for part, a, b in (("diffuse", got[0], ref[0]), ("glossy", got[1], ref[1])):
+        a, b = a.astype(np.float64), b.astype(np.float64)
+        rep.require(f"{part} finite and >= 0", np.all(np.isfinite(a) & (a >= 0), 1), got=a, **cols)
+        keep = np.all(b < np.finfo(np.float32).max / 2, 1)
+        rep.within(f"{part} = ratio x vMF {part}", np.where(keep[:, None], a, 0.0), np.where(keep[:, None], r * b, 0.0),
+                   1e-4 * r * b + 2e-5 * b + 1e-37, **cols)
+    _count(rep, 2 * n)
+    return rep
+
+
 def check_shading(rng, n, methods=METHODS[0], smith="correlated", scale=None):
     """shade_points with one random VSGL (gen_vsgl) at n receivers (gen_receivers), scene scale
     10^U(-6, 6) unless given:

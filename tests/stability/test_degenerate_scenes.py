@@ -221,6 +221,8 @@ VARIANTS = {
     "reference": ("reference", {}),
     "vsgl-texels": ("vsgl", {"vsgl_sampling": "mip", "vsgl_count": EVERY_TEXEL}),
     "vsgl-top": ("vsgl", {"vsgl_sampling": "mip", "vsgl_count": 1}),
+    "vsgl-texels-vmf": ("vsgl", {"vsgl_sampling": "mip", "vsgl_count": EVERY_TEXEL, "diffuse_emission": "vmf"}),
+    "vsgl-fis-vmf": ("vsgl", {"vsgl_sampling": "fis", "vsgl_count": SAMPLED_VSGLS, "diffuse_emission": "vmf"}),
     **{f"vsgl-{s}-{d}-{g}": ("vsgl", {"vsgl_sampling": s, "vsgl_count": SAMPLED_VSGLS, "diffuse_method": d,
                                       "glossy_method": g})
        for s in SAMPLING_MODES for d in DIFFUSE_METHODS for g in GLOSSY_METHODS},
@@ -413,22 +415,26 @@ MARGIN = 1.2
 # VPLs are what VSGLs approximate, §8.1): the (min, max) measured over the variants of each group here
 # (the pixels and RSMs of CASES); the test allows min / MARGIN .. max * MARGIN.
 #  - tiny_reflector: one texel, so every VSGL of every mode is that texel's VPL with SG-fitted lobes
-#    (§2.4): what remains is the fit (vMF for Lambert, the SG for the GGX lobe) and the SG receiver
-#    integrals: 0.812 (sg_cosine + asg) .. 0.904 (accurate + ndf_filtering), the same in both groups.
-#  - touching: receivers coplanar with and next to the lit floor (the leak regime, §8.3): 0.886 ..
-#    1.141; single VSGL (the whole floor, sigma = 0.58) 0.706 .. 1.021.
+#    (§2.4): what remains is the fit (the SG for the GGX lobe; the Lambert lobe is exact with the
+#    default horizon-clipped emission, 0.904 with the vMF one) and the SG receiver integrals: 0.845
+#    (sg_cosine + asg) .. 0.938 (accurate + ndf_filtering), the same in both groups.
+#  - touching: receivers coplanar with and next to the lit floor (the leak regime, §8.3): 0.891 ..
+#    1.061 (one VSGL per texel with the vMF lobe; 0.968 for fis); single VSGL (the whole floor,
+#    sigma = 0.58) 0.707 .. 0.944.
 #  - rough1: alpha = 1 makes each reflector's specular lobe lambda_h = 2/alpha^2 - 2 = 0, a uniform
 #    sphere carrying all of k_s Phi (no GGX energy loss, §2.3 [C]), half of it through the surface
-#    and along it into the coplanar receivers: 1.362 (mip sg_cosine asg) .. 2.820 (one VSGL per
-#    texel); single 0.960 .. 1.420. (The same scene with k_s = 0 measured 0.98 .. 1.04, two 0.70.)
-#  - grazing: 0.543 (mip sg_cosine ndf_filtering) .. 1.291 (one VSGL per texel); single 0.251 ..
-#    0.330: the lit floor is seen edge-on from inside its own Gaussians (d ~ sigma, coplanar), the
+#    and along it into the coplanar receivers: 1.300 (mip sg_cosine asg) .. 2.820 (one VSGL per
+#    texel, vMF); single 0.970 .. 1.435. (The same scene with k_s = 0 measured 0.98 .. 1.04, two 0.70,
+#    with the vMF lobe.)
+#  - grazing: 0.496 (mip sg_cosine ndf_filtering) .. 1.291 (one VSGL per texel, vMF); single 0.255 ..
+#    0.331: the lit floor is seen edge-on from inside its own Gaussians (d ~ sigma, coplanar), the
 #    fewer and wider the VSGLs the less of their light the grazing receivers take.
+# (Measured at RSM 32 with the default diffuse_emission "clamped_cosine" and the two "-vmf" variants.)
 ENERGY_VS_VPL = {
-    "tiny_reflector": {"clustered": (0.812, 0.904), "single": (0.812, 0.904)},
-    "touching": {"clustered": (0.886, 1.141), "single": (0.706, 1.021)},
-    "rough1": {"clustered": (1.362, 2.820), "single": (0.960, 1.420)},
-    "grazing": {"clustered": (0.543, 1.291), "single": (0.251, 0.330)},
+    "tiny_reflector": {"clustered": (0.845, 0.938), "single": (0.845, 0.938)},
+    "touching": {"clustered": (0.891, 1.061), "single": (0.707, 0.944)},
+    "rough1": {"clustered": (1.300, 2.820), "single": (0.970, 1.435)},
+    "grazing": {"clustered": (0.496, 1.291), "single": (0.255, 0.331)},
 }
 
 
@@ -560,13 +566,16 @@ def mirror_oracle(renders):
 # vsgl over the oracle, image means over the mirror floor's pixels (indirect_glossy: the walls seen in
 # the mirror) and over the walls' pixels (indirect: the other wall's light plus the caustic, which is
 # 83 % of it), (min, max) over the variants of each group (as for ENERGY_VS_VPL), RSM 32:
-# floor 0.802 (mip ndf_filtering) .. 1.155 (modified_fis asg), single 0.588 .. 0.736; walls 0.724
-# (fis sg_cosine) .. 1.059 (one VSGL per texel), single 0.348 .. 0.414 (one VSGL for the whole mirror
-# spreads its caustic over the room). VPLs are not compared: a point light is never seen in a
+# floor 0.802 (mip ndf_filtering) .. 1.155 (modified_fis asg), single 0.588 .. 0.736; walls 0.575
+# (fis sg_cosine) .. 1.059 (one VSGL per texel, vMF emission), single 0.348 .. 0.414 (one VSGL for the
+# whole mirror spreads its caustic over the room). The walls' low end is the cheap receiver integral:
+# with the mirror's k_s = 0 (the walls' mutual light alone) vsgl/vpl is 0.78 (fis 64) and 0.85 (every
+# texel) with sg_cosine, 0.91 and 1.01 with accurate; the vMF lobe's leak made those 1.9 and 2.6 (1.29
+# and 1.48), which lifted fis sg_cosine to 0.724 of the oracle (measured, RSM 32). VPLs are not compared: a point light is never seen in a
 # roughness-0 mirror, nor does a roughness-0 VPL lobe ever point at a receiver (vpl gives 2e-13 of the
 # floor's light, measured), the spikes that VSGLs exist to remove.
 MIRROR_ENERGY = {"floor": {"clustered": (0.802, 1.155), "single": (0.588, 0.736)},
-                 "walls": {"clustered": (0.724, 1.059), "single": (0.348, 0.414)}}
+                 "walls": {"clustered": (0.575, 1.059), "single": (0.348, 0.414)}}
 
 
 @pytest.mark.parametrize("variant", VSGL_VARIANTS)

@@ -367,7 +367,7 @@ def shade(vs, x, n, v, rough, methods=("accurate", "ndf_filtering"), smith="corr
     ks = np.broadcast_to(np.asarray(ks, f32), (m, 3))
     px, pn, pv, pr, pkd, pks, _ = _pad(x, n, v, rough, kd, ks)
     d, s = sgmath.shade_points(vs, px, pn, pv, pkd, pks, pr, diffuse_method=methods[0], glossy_method=methods[1],
-                               smith=smith, split=True)
+                               smith=smith, split=True, diffuse_emission="vmf")   # the float64 model's emission
     return d[:m].astype(np.float64), s[:m].astype(np.float64), (x, n, v, rough, kd, ks)
 
 

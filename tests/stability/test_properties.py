@@ -106,6 +106,15 @@ def test_shade_points(methods, smith, seed, scale_exp):
 
 @pytest.mark.parametrize("methods, smith", SHADING)
 @prop
+@given(seed=SEEDS, scale_exp=st.floats(-6, 6))
+def test_shade_points_clipped_emission(methods, smith, seed, scale_exp):
+    """The default horizon-clipped diffuse emission is the vMF one times its ratio, on hard inputs."""
+    _done(f"emission_{methods}_{smith}",
+          C.check_emission(np.random.default_rng(seed), BATCH, methods, smith, scale=10.0 ** scale_exp), 2 * BATCH)
+
+
+@pytest.mark.parametrize("methods, smith", SHADING)
+@prop
 @given(seed=SEEDS)
 def test_shade_points_linear_in_intensity(methods, smith, seed):
     """Linear in the intensity, additive over VSGLs, zero for empty lobes (5 sets x BATCH cases)."""
