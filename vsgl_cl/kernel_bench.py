@@ -17,7 +17,8 @@ generation (VSGLs/s), VSGL shading and the VPL gather (pixel-light pairs/s), dir
 - ``opencl_vs_numpy``: `numpy_shade` (vectorised numpy float32, the same math) time / OpenCL
   shading time, same inputs, same process.
 - ``mip_vs_copy_bandwidth``: the mip reduction's bytes/s / a device copy kernel's bytes/s on the
-  same number of bytes.
+  same number of bytes; the pyramid's bytes are the least it must move (`Pipeline.mip_bytes`:
+  level 0 read once, every coarser level written once).
 - ``embree_pipeline_vs_bare``: rays/s of the pipeline's ray-casting functions / bare embreex
   rays/s on the same rays and the same number of threads.
 
@@ -1119,12 +1120,12 @@ class Pipeline:
         return run
 
     def mip_bytes(self) -> int:
-        """Bytes the mip_reduce launches read and write: 4 children in, 1 parent out per texel."""
+        """Bytes the pyramid has to move: level 0 read once, every coarser level written once
+        (mip_reduce sums several levels per launch from private sums and never reads them back)."""
         rec = 16 * 3 * len(self.lobes)
-        n, total = self.vpls.resolution, 0
-        for l in range(1, int(math.log2(n)) + 1):
-            total += 5 * rec * (n >> l) ** 2
-        return total * self.vpls.nfaces
+        n = self.vpls.resolution
+        total = n * n + sum((n >> l) ** 2 for l in range(1, int(math.log2(n)) + 1))
+        return rec * total * self.vpls.nfaces
 
     def generate_runner(self):
         def run():
