@@ -105,9 +105,9 @@ def test_unknown_method(capsys, scene_file, out_dir):
 
 @pytest.mark.parametrize("flag, value", [
     ("--rsm", "0"), ("--rsm", "abc"), ("--rsm", "100"), ("--rsm", "-8"), ("--rsm", "8192"),
-    ("--vsgls", "0"), ("--spp", "1.5"), ("--seed", "-1"), ("--seed", "x"),
+    ("--vsgls", "0"), ("--spp", "1.5"), ("--seed", "-1"), ("--seed", "x"), ("--emission", "cosine"),
 ], ids=["rsm-0", "rsm-abc", "rsm-100", "rsm-negative", "rsm-too-big", "vsgls-0", "spp-fraction",
-        "seed-negative", "seed-abc"])
+        "seed-negative", "seed-abc", "emission-unknown"])
 def test_bad_option_names_the_flag(capsys, scene_file, out_dir, flag, value):
     rc, out, err = _run_inproc(capsys, ["render", scene_file, flag, value, "-o", out_dir / "x.exr"])
     assert rc == 2

@@ -225,3 +225,25 @@ def test_cli_renders_vsgl_with_its_flags(tmp_path, capsys):
 
     layers = io.read_exr(str(out))
     assert layers["indirect_glossy"].sum() > 0 and layers["indirect_diffuse"].sum() > 0
+
+
+def test_cli_emission_flag_chooses_the_diffuse_lobe(tmp_path, capsys):
+    """--emission vmf renders the paper's lobe: the image Renderer gives with diffuse_emission="vmf",
+    and more light than the default clipped lobe (its horizon leak only adds light)."""
+    from vsgl_cl import io
+
+    path = SCENE_FILES[SCENE_IDS.index("mesh_torus_knot")]
+    d = _small(path, 16)
+    scene = tmp_path / "s.json"
+    import json
+
+    scene.write_text(json.dumps(d))
+    imgs = {}
+    for em in EMISSIONS:
+        out = tmp_path / f"{em}.exr"
+        assert cli.main(["render", str(scene), "-o", str(out), "--method", "vsgl", "--rsm", "16", "--emission", em,
+                         "-q"]) == 0
+        imgs[em] = io.read_exr(str(out))["indirect_diffuse"].astype(np.float64)
+    with vsgl_cl.Renderer(d, rsm_resolution=16) as r:
+        np.testing.assert_array_equal(imgs["vmf"], r.render("vsgl", diffuse_emission="vmf").aovs["indirect_diffuse"])
+    assert imgs["vmf"].sum() > 1.02 * imgs["clamped_cosine"].sum()

@@ -223,6 +223,7 @@ BAD = [
     ("render-method-enum", setp(("render",), {"method": "magic"}), "render.method:"),
     ("render-diffuse-method-enum", setp(("render",), {"diffuse_method": "exact"}), "render.diffuse_method:"),
     ("render-glossy-method-enum", setp(("render",), {"glossy_method": "sg"}), "render.glossy_method:"),
+    ("render-diffuse-emission-enum", setp(("render",), {"diffuse_emission": "cosine"}), "render.diffuse_emission:"),
     ("render-effects-enum", setp(("render",), {"effects": "some"}), "render.effects:"),
     ("render-fast-math-int", setp(("render",), {"fast_math": 1}), "render.fast_math:"),
     ("render-seed-negative", setp(("render",), {"seed": -1}), "render.seed:"),
