@@ -183,10 +183,12 @@ class Tracer:
         return hit, np.ascontiguousarray(pos.T), np.ascontiguousarray(ns.T), np.ascontiguousarray(ng.T), mat
 
     def _material_arrays(self, scene):
-        """scene.material_arrays(), rebuilt only when scene.materials (a tuple) is another object."""
+        """scene.material_arrays() with a zero row appended, which material index -1 (a miss)
+        takes; rebuilt only when scene.materials (a tuple) is another object."""
         c = getattr(self, "_materials", None)
         if c is None or c[0] is not scene.materials:
-            c = self._materials = (scene.materials, scene.material_arrays())
+            m = {k: np.concatenate([a, np.zeros_like(a[:1])]) for k, a in scene.material_arrays().items()}
+            c = self._materials = (scene.materials, m)
         return c[1]
 
     def _surface32(self, origins, dirs):
@@ -200,29 +202,47 @@ class Tracer:
         update: the 64 x 64 G-buffer's numpy time fell from ~0.6 to ~0.35 ms (Embree: ~0.45 ms)."""
         t, prim, u, v = self.intersect(origins, dirs)
         hit = prim >= 0
-        g = np.take(self._table32(), prim, axis=1)   # prim -1 takes the last triangle
-        pn = g[0:6]                                  # v0 | n0 + u (e1 | n1 - n0) + v (e2 | n2 - n0)
-        pn += u * g[6:12]
-        pn += v * g[12:18]
-        pos, ns, ng = pn[0:3], pn[3:6], g[18:21]
-        ns /= np.maximum(np.sqrt(_dot(ns, ns)), np.float32(1e-30))
-        # Shading normal on the geometric side first, then both toward the ray origin (two-sided).
+        tab = self._table32()
+        g = np.take(tab, prim, axis=1)   # prim -1 takes the last triangle
         d = np.asarray(dirs).reshape(-1, 3).T.astype(np.float32)
-        c = _dot(ng, d)
-        side = np.where(c > 0, np.float32(-1), np.float32(1))
-        ns *= np.where(_dot(ns, ng) < 0, -side, side)
+        if len(tab) == 15:   # flat shading: ns per triangle, on ng's side already
+            pos, ng, ns = g[0:3], g[9:12], g[12:15]
+            pos += u * g[3:6]
+            pos += v * g[6:9]
+            c = _dot(ng, d)
+            side = np.where(c > 0, np.float32(-1), np.float32(1))
+            ns *= side
+        else:
+            pn = g[0:6]      # v0 | n0 + u (e1 | n1 - n0) + v (e2 | n2 - n0)
+            pn += u * g[6:12]
+            pn += v * g[12:18]
+            pos, ns, ng = pn[0:3], pn[3:6], g[18:21]
+            ns /= np.maximum(np.sqrt(_dot(ns, ns)), np.float32(1e-30))
+            # Shading normal on the geometric side first, then both toward the ray origin (two-sided).
+            c = _dot(ng, d)
+            side = np.where(c > 0, np.float32(-1), np.float32(1))
+            ns *= np.where(_dot(ns, ng) < 0, -side, side)
         ng *= side
         mat = np.where(hit, np.take(self.scene.tri_material, prim), np.int32(-1)).astype(np.int32, copy=False)
         return hit, pos, ns, ng, mat, np.abs(c)
 
     def _table32(self):
-        """(21, T) float32 planes per triangle for _surface32: v0 - origin, n0 | e1, n1 - n0 | e2,
-        n2 - n0 | the unit geometric normal, from the float64 values of _surface_table."""
+        """float32 planes per triangle for _surface32, from the float64 values of _surface_table:
+        (21, T) v0 - origin, n0 | e1, n1 - n0 | e2, n2 - n0 | unit geometric normal ng; or, when
+        every triangle's three corner normals are equal (flat-shaded scenes, e.g. cornell_glossy),
+        (15, T) v0 - origin | e1 | e2 | ng | the unit shading normal flipped to ng's side, which
+        gathers 6 planes fewer and skips the per-ray normalisation (~0.05 ms a 64 x 64 call)."""
         tab = getattr(self, "_tab32", None)
         if tab is None:
             f = self._surface_table()
             v0 = f[0:3] - self.origin[:, None]
-            tab = np.concatenate([v0, f[12:15], f[3:6], f[15:18] - f[12:15], f[6:9], f[18:21] - f[12:15], f[9:12]])
+            n = self.scene.normals
+            if np.array_equal(n[:, 1], n[:, 0]) and np.array_equal(n[:, 2], n[:, 0]):
+                ns = f[12:15] / np.maximum(np.sqrt(np.sum(f[12:15] ** 2, axis=0)), 1e-300)
+                ns *= np.where(np.sum(ns * f[9:12], axis=0) < 0, -1.0, 1.0)
+                tab = np.concatenate([v0, f[3:6], f[6:9], f[9:12], ns])
+            else:
+                tab = np.concatenate([v0, f[12:15], f[3:6], f[15:18] - f[12:15], f[6:9], f[18:21] - f[12:15], f[9:12]])
             tab = self._tab32 = np.ascontiguousarray(tab, np.float32)
         return tab
 
@@ -397,8 +417,7 @@ def _directional_rsm(scene, tracer, i, light, n):
     uu, vv = np.meshgrid(c * hw, -c * hh)
     o = (centre - depth * light.direction + uu[..., None] * t + vv[..., None] * b).reshape(-1, 3)
     d = np.broadcast_to(light.direction, o.shape)
-    area = np.full(len(o), (2 * hw / n) * (2 * hh / n))
-    # Phi_p = E (W/N)(H/N), §2.2
+    area = np.full(len(o), (2 * hw / n) * (2 * hh / n))   # Phi_p = E (W/N)(H/N), §2.2
     return _trace_rsm(scene, tracer, i, 0, "orthographic", o, d, light.irradiance, area, area, centre)
 
 
@@ -410,8 +429,7 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
     of numpy instead of ~1.2 ms (float64 rows, where/astype per field; Embree: ~0.45 ms)."""
     n = int(round(math.sqrt(len(d))))
     hit, pos, ns, ng, mat, cos = tracer._surface32(o, d)
-    m = tracer._material_arrays(scene)
-    mi = np.where(hit, mat, 0)
+    m = tracer._material_arrays(scene)   # material -1 takes its zero row
     if projection == "orthographic":
         start = tracer._relative32(o).T   # (3, n) ray origins
         foot = measure / np.maximum(cos, 1e-6)
@@ -424,11 +442,10 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
         pos = np.where(hit, pos, start)
         ns = np.where(hit, ns, to_light.reshape(-1, 3).T)
     phi = _rows(np.asarray(color, np.float64)[:, None] * np.where(hit, weight, 0.0), n, n)
-    texels = lambda a: np.take(a, mi, axis=0).reshape(n, n, -1)
+    texels = lambda a: np.take(a, mat, axis=0).reshape(n, n, -1)
     return RSM(light=light, face=face, projection=projection, position=_rows(pos, n, n), normal=_rows(ns, n, n),
                to_light=to_light, flux=phi, flux_diffuse=phi * texels(m["diffuse"]),
-               flux_specular=phi * texels(m["specular"]),
-               roughness=np.where(hit, m["roughness"][mi], np.float32(0)).reshape(n, n),
+               flux_specular=phi * texels(m["specular"]), roughness=texels(m["roughness"]).reshape(n, n),
                material=mat.reshape(n, n), footprint=np.where(hit, foot, 0).astype(np.float32).reshape(n, n),
                moment_origin=np.asarray(origin, np.float64) - tracer.origin, frame_origin=tracer.origin.copy())
 
