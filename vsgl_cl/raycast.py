@@ -104,12 +104,21 @@ class Tracer:
         x = np.asarray(points, np.float64).reshape(-1, 3)
         if x.strides[0] == 0:
             return np.broadcast_to((x[0] - self.origin).astype(np.float32), x.shape)
-        tiled = self._tiled
-        if len(tiled) < x.size:
-            tiled = self._tiled = np.tile(self.origin, max(len(x), 2 * len(tiled) // 3))
         out = np.empty(x.shape, np.float32)
-        np.subtract(x.reshape(-1), tiled[:x.size], out=out.reshape(-1))
+        np.subtract(x.reshape(-1), self._tiled_origin(x.size), out=out.reshape(-1))
         return out
+
+    def _world(self, rel):
+        """(n, 3) points relative to self.origin -> float64 world points (the flat add of
+        _relative32; _relative32 of the result gives `rel` back, to float32 rounding)."""
+        rel = np.ascontiguousarray(rel)
+        return (rel.reshape(-1) + self._tiled_origin(rel.size)).reshape(-1, 3)
+
+    def _tiled_origin(self, size):
+        tiled = self._tiled
+        if len(tiled) < size:
+            tiled = self._tiled = np.tile(self.origin, max(size // 3, 2 * len(tiled) // 3))
+        return tiled[:size]
 
     @staticmethod
     def _dirs32(dirs):
@@ -468,6 +477,7 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
         p, ng = p[valid], ng[valid]
     p, ng = np.ascontiguousarray(p.T), np.ascontiguousarray(ng.T)
     fo = np.asarray(gbuf.frame_origin, np.float64)
+    same = np.array_equal(fo, tracer.origin)
     eps = np.float32(tracer.epsilon)
     out = np.zeros((len(scene.lights), h * w), np.float32)
     for i, light in enumerate(scene.lights):
@@ -482,10 +492,10 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
             o = p + np.where(_dot(ng, wl) >= 0, eps, -eps) * ng
             t = lp - o
             far = np.maximum(np.sqrt(_dot(t, t)) - eps, np.float32(0))
-            wl = wl.T
-        world = np.empty((o.shape[1], 3))   # visible() takes world rays (and subtracts fo again)
-        np.add(o, fo[:, None], out=world.T)
-        vis = tracer.visible(world, wl, np.broadcast_to(far, o.shape[1:]))
+            wl = _rows(wl, len(far))
+        # visible() takes world rays (and subtracts tracer.origin again)
+        o = tracer._world(_rows(o, o.shape[1])) if same else _rows(o, o.shape[1]) + fo
+        vis = tracer.visible(o, wl, np.broadcast_to(far, o.shape[:1]))
         if every:
             out[i] = vis
         else:
