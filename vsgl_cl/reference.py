@@ -86,6 +86,11 @@ RMS standard error over the image mean; efficiency = 1 / (stderr^2 time) relativ
     pixel is ~1.4x more efficient than 2 on the caustic scenes and ~1.7x less on the others.
     At equal time against the former estimator (1024 spp; same machine, same run): mirror_floor
     RMS stderr 4.65 -> 0.066 of the mean, caustic_ring 5.74 -> 0.119, cornell_glossy 0.42 -> 0.062.
+    These were measured with C and A at the pixel centre. Jittering their camera vertex over the
+    pixel (one more camera ray per sample and its frame; same run, 64^2, 256 spp, PoCL 3.1 CPU
+    device) costs cornell_glossy 22.1 -> 27.1 ms of CPU per spp (median of 3; wall 34 -> 46 ms,
+    machine loaded), and the pixel's radiance spread adds a little noise: RMS stderr over the mean
+    cornell_glossy 0.082 -> 0.085, mirror_floor 0.080 -> 0.081, caustic_ring 0.156 -> 0.158.
 
 BRDF evaluation. For C, f at x is evaluated by the device BRDF (cl_kernels/ggx.h brdf_eval, the
 code that shades the direct light), once with a diffuse-only and once with a specular-only copy
