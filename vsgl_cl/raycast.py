@@ -115,6 +115,7 @@ class Tracer:
         return (rel.reshape(-1) + self._tiled_origin(rel.size)).reshape(-1, 3)
 
     def _tiled_origin(self, size):
+        """self.origin repeated to `size` float64 values (cached, grown by doubling)."""
         tiled = self._tiled
         if len(tiled) < size:
             tiled = self._tiled = np.tile(self.origin, max(size // 3, 2 * len(tiled) // 3))
@@ -207,8 +208,9 @@ class Tracer:
         Rays that missed get finite values of the last triangle: callers replace them.
 
         Differs from surface() by a few float32 ulps (positions: ulps of their distance to the
-        origin). float32 planes, one gather of 21 planes, position and shading normal in one (6, n)
-        update: the 64 x 64 G-buffer's numpy time fell from ~0.6 to ~0.35 ms (Embree: ~0.45 ms)."""
+        origin). float32 planes, one gather of 21 planes (15 when flat-shaded, see _table32),
+        position and shading normal in one (6, n) update: the 64 x 64 cornell_glossy G-buffer's
+        numpy time fell from ~0.65 to ~0.3 ms (Embree itself: ~0.45 ms)."""
         t, prim, u, v = self.intersect(origins, dirs)
         hit = prim >= 0
         tab = self._table32()
