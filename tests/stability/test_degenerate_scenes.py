@@ -594,9 +594,11 @@ REFERENCE_NO_CAUSTIC = ("reference misses the mirror caustic: at the second vert
 
 
 def test_reference_matches_the_mirror_oracle(renders, mirror_oracle):
-    """The oracle checked against the reference (and the reference against it): on the mirror floor,
-    where the reference is noise-free (rho_d = 0: every sample is a mirror sample), the means agree
-    to 2e-4 (measured; the bounce ray starts Tracer.epsilon above the floor), bound 1e-3; on the walls
+    """The oracle checked against the reference (and the reference against it): on the mirror floor
+    (rho_d = 0: every sample is a mirror sample, its only noise the camera ray's jitter over the pixel
+    footprint, standard error 3.7e-4 of the mean) the pixel-centre oracle's mean and the reference's
+    footprint averages agree to 1e-4 (measured; the bounce ray starts Tracer.epsilon above the floor),
+    bound 1e-3; on the walls
     within 4 standard errors of the reference's mean (1.5 % at 64 spp) + 0.5 % for the quadrature
     (0.02 % from 64 panels): measured 1.0003 with the light-traced reference. A camera-only reference
     has no caustic (0.17 of the oracle): that is an xfail naming the reason, not a pass."""
