@@ -1282,6 +1282,10 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
     vdef = pipe.renderer.effects.defines()
     no_vis = rt.buffer(np.zeros(4, np.uint8))
     mats = pipe.renderer._materials
+    from .shading import prepare_emission
+
+    emission = prepare_emission(rt, pipe.vsgl_buf, pipe.vsgl_count, pipe.defines)   # the same for every build
+    rt.queue.finish()
     outs = {}
 
     def image():
@@ -1290,7 +1294,7 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
     def shading(k, name):
         def run():
             ev = k(rt.queue, (n // rt.vw,), None, np.int32(n), np.int32(pipe.vsgl_count), gb["position"],
-                   gb["normal"], gb["view"], gb["material"], mats, pipe.vsgl_buf, out_d, out_s)
+                   gb["normal"], gb["view"], gb["material"], mats, pipe.vsgl_buf, emission, out_d, out_s)
             t = _event_s(ev)
             outs[name] = image()
             return {name: t}

@@ -18,15 +18,22 @@ def shading_defines(options: dict, effects=None) -> dict:
     return d
 
 
+def prepare_emission(rt, vsgl_buf, k: int, defines: dict):
+    """Enqueue sg_emission_prepare (the per-VSGL factors of the horizon-clipped diffuse emission)
+    where the build uses it; returns its device buffer (2 float4 per VSGL) or None."""
+    if not (defines.get("DIFFUSE_EMISSION") and k):
+        return None
+    emission = rt.buffer(nbytes=k * 32)
+    rt.run("sg_shading", rt.kernel("sg_shading", "sg_emission_prepare", {**defines, "VW": 1}), (k,), None,
+           np.int32(k), vsgl_buf, emission)
+    return emission
+
+
 def shade(rt, gb: dict, materials_buf, vsgl_buf, k: int, defines: dict):
     """Enqueue sg_shade over the uploaded G-buffer; returns (diffuse, glossy) SoA device buffers,
     glossy None where glossy receivers are compiled out."""
     n = gb["npad"]
-    emission = None
-    if defines.get("DIFFUSE_EMISSION") and k:
-        emission = rt.buffer(nbytes=k * 32)
-        rt.run("sg_shading", rt.kernel("sg_shading", "sg_emission_prepare", {**defines, "VW": 1}), (k,), None,
-               np.int32(k), vsgl_buf, emission)
+    emission = prepare_emission(rt, vsgl_buf, k, defines)
     out_d = rt.buffer(nbytes=n * 12)
     out_s = rt.buffer(nbytes=n * 12) if defines.get("HAVE_GLOSSY_RECEIVERS", 1) else None
     rt.run("sg_shading", rt.kernel("sg_shading", "sg_shade", defines), (n // rt.vw,), None, np.int32(n),
