@@ -21,6 +21,8 @@
 /* Floor on the position variance at shading, with sigma^2 >= d^2 / 2^41 (§5.1, §7 #8): keeps
    1/(2 pi sigma^2) finite where a zero-footprint VSGL is shaded at its own mean. */
 #define SG_VARIANCE_MIN 1e-30f
+/* sqrt(FLT_MIN) = 2^-63: a floor whose square is still a normal float. */
+#define SG_SQRT_FLT_MIN 1.0842021724855044e-19f
 /* Diffuse VPL lobe: the L2-optimal vMF fit of cos/pi (§2.4) and its Banerjee axis length. */
 #define SG_LAMBERT_SHARPNESS 2.292504f
 #define SG_LAMBERT_AXIS_LENGTH 0.5749255544f
@@ -35,6 +37,13 @@ inline real sg_expm1_over_x(real x) {
 inline real sg_integral(real lam) {
     /* the quotient first: 2 pi (1 - e^{-2 lam}) would round in the subnormal grid for tiny lam */
     return pm_select(2.0f * M_PI_F * (-pm_expm1(-2.0f * lam) / lam), (real)(4.0f * M_PI_F), lam == 0.0f);
+}
+
+/* The same from e = e^-lam and E = E(-lam) when a caller has them: 4 pi E(-2 lam) =
+   2 pi (1 + e^-lam) E(-lam) (§1.2, (1 - e^-2lam) = (1 - e^-lam)(1 + e^-lam)); no cancellation,
+   E in (0, 1]. */
+inline real sg_integral_from(real e, real E) {
+    return 2.0f * M_PI_F * ((1.0f + e) * E);
 }
 
 /* G(w; xi, lam) by the chord length, exp(-lam |w - xi|^2 / 2): keeps relative accuracy near the
@@ -52,9 +61,11 @@ inline void sg_product(real3 xi1, real lam1, real3 xi2, real lam2, real3 fallbac
     lam1 = pm_min(lam1, SG_LAMBDA_MAX);
     lam2 = pm_min(lam2, SG_LAMBDA_MAX);
     real3 u = r3_add(r3_mul(xi1, lam1), r3_mul(xi2, lam2));
-    real lm = sqrt(r3_dot(u, u));
+    real uu = r3_dot(u, u), lm = sqrt(uu);
     real3 d = r3_sub(xi1, xi2);
-    *axis = r3_normalize_or(u, fallback);
+    /* the axis u / lm by the root already taken (a division is cheaper than the rsqrt of
+       r3_normalize_or on CPUs), the fallback where |u|^2 <= FLT_MIN as there */
+    *axis = r3_select(r3_mul(u, 1.0f / pm_max(lm, SG_SQRT_FLT_MIN)), fallback, uu <= FLT_MIN);
     *lam = lm;   /* <= lam1 + lam2 <= 2^42 */
     *log_a = -lam1 * lam2 * r3_dot(d, d) / pm_max(lm + lam1 + lam2, FLT_MIN);
 }
@@ -102,9 +113,10 @@ inline real vmf_hemisphere_fraction(real z, real lam) {
 }
 
 /* U(lam) = (1/2pi) int G cos over the hemisphere with the axis at the pole, and L(lam), the same
-   with the axis at the antipode (§5.3c), sharing e^-lam, E(-lam) and 1/lam. */
-inline void sg_cosine_bounds(real lam, real *up, real *lo) {
-    real l = lam, e = pm_exp(-lam), E = sg_expm1_over_x(-lam), il = 1.0f / pm_max(lam, FLT_MIN);
+   with the axis at the antipode (§5.3c), from e = e^-lam, E = E(-lam) and il = 1/lam (read only
+   above SG_TAYLOR_SWITCH), which the caller shares. */
+inline void sg_cosine_bounds(real lam, real e, real E, real il, real *up, real *lo) {
+    real l = lam;
     real tu = 0.5f + l * (-1.0f / 6.0f + l * (1.0f / 24.0f + l * (-1.0f / 120.0f + l * (1.0f / 720.0f
               + l * (-1.0f / 5040.0f + l * (1.0f / 40320.0f + l * (-1.0f / 362880.0f)))))));
     real tl = e * (0.5f + l * (-1.0f / 3.0f + l * (1.0f / 8.0f + l * (-1.0f / 30.0f + l * (1.0f / 144.0f
@@ -119,7 +131,8 @@ inline void sg_cosine_bounds(real lam, real *up, real *lo) {
    (sg_psi_of) are kept apart, so a lobe of fixed sharpness pays only the z part (sg_psi_at). */
 typedef struct { real t, erfc_t, inv_t, up, lo; } sg_psi;
 
-inline sg_psi sg_psi_of(real lam) {
+/* From el = e^-lam and El = E(-lam), which a caller may share (sg_integral_from). */
+inline sg_psi sg_psi_from(real lam, real el, real El) {
     const float A = 2.7360831611272558f, B = 17.021297781741875f, C = 4.0100826728510421f,
                 D = 15.219156263147211f, E = 76.087896272360737f;
     sg_psi p;
@@ -130,8 +143,12 @@ inline sg_psi sg_psi_of(real lam) {
     p.t = sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
     p.erfc_t = pm_erfc(p.t);
     p.inv_t = 1.0f / (2.0f * sqrt(M_PI_F) * pm_max(p.t, FLT_MIN));
-    sg_cosine_bounds(lam, &p.up, &p.lo);
+    sg_cosine_bounds(lam, el, El, il, &p.up, &p.lo);   /* il = 1/lam there: lam > 0.5 */
     return p;
+}
+
+inline sg_psi sg_psi_of(real lam) {
+    return sg_psi_from(lam, pm_exp(-lam), sg_expm1_over_x(-lam));
 }
 
 inline real sg_psi_at(sg_psi p, real z) {
@@ -311,8 +328,9 @@ inline sg_frame sg_make_receiver(real3 n, real3 v, real alpha, rmask separable) 
 /* Glossy lobe integral int G(w; xi, lam) f_s(w, v) max(n.w, 0) dw / (k_s) by NDF filtering
    (Tokuyoshi et al. 2024, §5.4c). Isotropic alpha: in the (e1, e2) frame Sigma is diagonal,
    s1 = at2 + 1/(2 lam), s2 = at2 + 1/(2 lam wz^2), and the filtered slope roughness is
-   A_j = s_j/(1 + s_j), computed as 1/(1 + 1/s_j) so lam = 0 (s = inf) gives 1 (§5.4c steps 1-5). */
-inline real sg_glossy_ndf(sg_frame f, real3 xi, real lam) {
+   A_j = s_j/(1 + s_j), computed as 1/(1 + 1/s_j) so lam = 0 (s = inf) gives 1 (§5.4c steps 1-5).
+   `integral` is sg_integral(lam) (or sg_integral_from, when the caller has e^-lam and E(-lam)). */
+inline real sg_glossy_ndf(sg_frame f, real3 xi, real lam, real integral) {
     real inv_s1 = 2.0f * lam / (2.0f * f.at2 * lam + 1.0f);
     real l2 = lam * f.wz * f.wz;
     real inv_s2 = 2.0f * l2 / (2.0f * f.at2 * l2 + 1.0f);
@@ -321,16 +339,20 @@ inline real sg_glossy_ndf(sg_frame f, real3 xi, real lam) {
     real L1 = r3_dot(xi, f.e1), L2 = r3_dot(xi, f.e2), L3 = r3_dot(xi, f.n);
     /* h is undefined where xi = -v; the limit of every nearby view is a tangent h (x24 between
        the two at roughness 0.09, w_z = 1), so e1 is the fallback, not the NDF's peak +z */
-    real3 h = r3_normalize_or(r3(f.wxy + L1, L2, f.wz + L3), r3(1.0f, 0.0f, 0.0f));
-    real q = h.x * h.x * k1 + h.y * h.y * k2 + h.z * h.z;   /* >= 1 (|h| = 1, k_j >= 1) */
+    real3 h = r3(f.wxy + L1, L2, f.wz + L3);
+    /* q = h^T diag(k1, k2, 1) h / |h|^2 >= 1 of the unnormalised h (k_j >= 1), kept as its
+       inverse 1/q = hh / Q in [2^-43, 1]: no normalisation, and Q^2 cannot underflow */
+    real hh = r3_dot(h, h), Q = h.x * h.x * k1 + h.y * h.y * k2 + h.z * h.z;
+    rmask none = hh <= FLT_MIN;
+    real iq = pm_select(hh, (real)1.0f, none) / pm_select(Q, k1, none);   /* h = e1: q = k1 */
     /* D = 1 / (pi sqrt(A1 A2) q^2) and p = D / (4 sqrt(A1 wxy^2 + wz^2)), divided through:
-       p = k1 sqrt(k2) / (4 pi q^2 sqrt(wxy^2 + wz^2 k1)); 4 pi q^2 <= 4 pi (1 + 1/at2)^2 < FLT_MAX */
-    real p = k1 * sqrt(k2) * rsqrt(f.wxy * f.wxy + f.wz * f.wz * k1) / (4.0f * M_PI_F * q * q);
+       p = k1 sqrt(k2 / (wxy^2 + wz^2 k1)) / (4 pi q^2) */
+    real p = k1 * sqrt(k2 / (f.wxy * f.wxy + f.wz * f.wz * k1)) * (iq * iq) * (0.25f * M_1_PI_F);
     /* horizon visibility of the reflected lobe (step 7; paper-2024 axis reflect(-v, n)) */
     real3 qv = r3_add(f.r_lam, r3_mul(xi, lam));
     real ql = sqrt(r3_dot(qv, qv));
     real vis = vmf_hemisphere_fraction(r3_dot(f.n, qv) / pm_max(ql, FLT_MIN), ql);
-    return pm_min(sg_integral(lam) * p * vis, FLT_MAX);   /* step 8, without k_s C_in */
+    return pm_min(integral * p * vis, FLT_MAX);   /* step 8, without k_s C_in */
 }
 
 /* The same by the anisotropic SG of Xu et al. 2013 (§5.4b, the 2015 paper's choice): the NDF

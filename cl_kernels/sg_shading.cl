@@ -29,15 +29,17 @@
 inline void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_frame f, real3 *sum_d, real3 *sum_s) {
     sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
     L.amp *= scale;
+    /* e^-lam and E(-lam) of the lobe, shared by Psi's bounds and the glossy sg_integral (§1.2) */
+    real e = pm_exp(-L.lam), E = sg_expm1_over_x(-L.lam);
 #if DIFFUSE_METHOD == 0
-    real td = L.amp * sg_clamped_cosine_accurate(r3_dot(f.n, L.axis), L.lam);
+    real td = L.amp * sg_psi_at(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis));
 #else
     real td = L.amp * sg_clamped_cosine_cheap(r3_dot(f.n, L.axis), L.lam);
 #endif
     *sum_d = r3_add(*sum_d, r3(td * c.x, td * c.y, td * c.z));
 #if HAVE_GLOSSY_RECEIVERS
 #if GLOSSY_METHOD == 0
-    real ts = L.amp * sg_glossy_ndf(f, L.axis, L.lam);
+    real ts = L.amp * sg_glossy_ndf(f, L.axis, L.lam, sg_integral_from(e, E));
 #else
     real lexp, g = sg_glossy_asg(f, L.axis, L.lam, &lexp);
     real ts = L.amp * (g * pm_exp(lexp));

@@ -18,14 +18,14 @@ from vsgl_cl import VSGLSet, cli, kernel_bench as kb, sgmath
 #   sg_integral select(2*pi (folded) * (-expm1(-2*lam) / lam), 4*pi, lam == 0)
 #                                                   2 mul, neg, expm1, /, select (+ 1 compare) = 6
 #   sg_product  2 fmin (the 2^41 clamps); u: 2 r3_mul + r3_add 9; sqrt(dot) 6; r3_sub 3;
-#               normalize 13; -l1 * l2 * dot / fmax(lm + l1 + l2, FLT_MIN): neg, 2 mul, dot 5, /,
-#               fmax, 2 add = 12                                                            = 45
+#               axis select(u * (1 / fmax(lm, 2^-63))) 8 (one division, not normalize's rsqrt);
+#               -l1 * l2 * dot / fmax(lm + l1 + l2, FLT_MIN): neg, 2 mul, dot 5, /, fmax, 2 add = 12 = 40
 #   sg_position_of  r3_sub 3, dot 5, 2 fmax + mul 3, 1/v 1, fmin(mul) 2, r3_mul(rsqrt(fmax)) 5,
 #               scale = inv_v * const 1                                                     = 20
-#   sg_incoming_lobe  -xi_v 1 + sg_product 45 + exp * scale 2; the rare `if (RANY(tiny))`
-#               rescue (§7 #18) is not counted                                              = 48
+#   sg_incoming_lobe  -xi_v 1 + sg_product 40 + exp * scale 2; the rare `if (RANY(tiny))`
+#               rescue (§7 #18) is not counted                                              = 43
 HAND = {"r3_dot": 5, "r3_cross": 9, "r3_normalize_or": 13, "sg_expm1_over_x": 3, "sg_integral": 6,
-        "sg_product": 45, "sg_position_of": 20, "sg_incoming_lobe": 48}
+        "sg_product": 40, "sg_position_of": 20, "sg_incoming_lobe": 43}
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +49,11 @@ def test_op_count_per_pair_is_two_lobes_plus_lobe_tests(counts):
     assert f["sg_emission_at"] == f["sg_psi_at"] + 5
     # shade_lobe = amp * scale 1 + sg_incoming_lobe + Psi(dot(n, axis) 5) + glossy term
     #              + 2 x (amp * 1 + (t * c) 3 + r3_add 3) + the fmin capping the glossy term at FLT_MAX
+    #              + sg_integral_from(e, E) 3 (2 pi (1 + e) E): e^-lam and E(-lam), which sg_psi_of
+    #              computes, are shared with the glossy term's sg_integral
     assert f["sg_clamped_cosine_accurate"] == f["sg_psi_of"] + f["sg_psi_at"]
-    assert f["shade_lobe"] == 1 + f["sg_incoming_lobe"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"] + 2 * 7 + 1
+    assert f["shade_lobe"] == (1 + f["sg_incoming_lobe"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"]
+                               + 2 * 7 + 1 + 3)
 
 
 def test_op_counter_folds_constants_and_skips_integer_arithmetic():
