@@ -94,8 +94,11 @@ PLAIN_EXPM1(real)
 
 /* erfc: the Chebyshev fit of Numerical Recipes' erfcc (fractional error < 1.2e-7 for all x)
    with t = 1/(1 + |x|/2); erfc(-x) = 2 - erfc(x). erf: the odd Taylor series to x^15 on
-   |x| < 1/2 (relative accuracy as erf -> 0), 1 - erfc(|x|) with the sign of x outside. */
-#define PLAIN_ERF(T)                                                                                \
+   |x| < 1/2 (relative accuracy as erf -> 0), 1 - erfc(|x|) with the sign of x outside, which
+   is exactly 1 from |x| >= 4 on (erfc(4) = 1.5e-8 < 2^-25, half an ulp below 1). Each of the
+   two forms is evaluated only where some lane (ANY: of a VW-lane mask) needs it; a lane the
+   taken branches do not cover gets the value the skipped form would have given. */
+#define PLAIN_ERF(T, ANY)                                                                           \
     PLAIN T plain_erfc(T x) {                                                                      \
         T z = plain_select(x, -x, x < 0.0f);                                                       \
         T t = 1.0f / (0.5f * z + 1.0f);                                                            \
@@ -112,23 +115,28 @@ PLAIN_EXPM1(real)
         return plain_select(r, 2.0f - r, x < 0.0f);                                                \
     }                                                                                              \
     PLAIN T plain_erf(T x) {                                                                       \
-        T s = x * x;                                                                               \
-        T p = s * -1.3227513e-5f + 1.0683761e-4f;                                                  \
-        p = p * s - 7.5757576e-4f;                                                                 \
-        p = p * s + 4.6296296e-3f;                                                                 \
-        p = p * s - 2.3809524e-2f;                                                                 \
-        p = p * s + 0.1f;                                                                          \
-        p = p * s - 0.33333333f;                                                                   \
-        p = p * s + 1.0f;                                                                          \
-        p = p * (x * 1.1283791671f);                                                               \
         T z = plain_select(x, -x, x < 0.0f);                                                       \
-        T q = 1.0f - plain_erfc(z);                                                                \
+        T q = 1.0f;                                                                                \
+        if (ANY(z >= 0.5f && z < 4.0f)) q = 1.0f - plain_erfc(z);                                  \
         q = plain_select(q, -q, x < 0.0f);                                                         \
-        return plain_select(q, p, z < 0.5f);                                                       \
+        if (ANY(z < 0.5f)) {                                                                       \
+            T s = x * x;                                                                           \
+            T p = s * -1.3227513e-5f + 1.0683761e-4f;                                              \
+            p = p * s - 7.5757576e-4f;                                                             \
+            p = p * s + 4.6296296e-3f;                                                             \
+            p = p * s - 2.3809524e-2f;                                                             \
+            p = p * s + 0.1f;                                                                      \
+            p = p * s - 0.33333333f;                                                               \
+            p = p * s + 1.0f;                                                                      \
+            p = p * (x * 1.1283791671f);                                                           \
+            q = plain_select(q, p, z < 0.5f);                                                      \
+        }                                                                                          \
+        return q;                                                                                  \
     }
-PLAIN_ERF(float)
+#define PM_ANY1(m) (m)
+PLAIN_ERF(float, PM_ANY1)
 #if VW > 1
-PLAIN_ERF(real)
+PLAIN_ERF(real, any)
 #endif
 
 /* The names the kernels call. */
