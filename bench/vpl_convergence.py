@@ -69,6 +69,13 @@ Debian PoCL 3.1 gives the same digits for the test's quantities and the knot):
    16, 32, 64; by receiver (RSM 32) floor 1.11, back wall 1.56, sphere 1.18, boxes 1.30, 1.30.
    The back wall and the floor alone show 0.0033 of VSGL light where their VPL image is 0; the
    scene's excess is 0.0030: the leak again.
+
+These findings and the committed tables are of the paper's vMF diffuse lobe (diffuse_emission
+"vmf", now `--emission vmf`): they were measured before the horizon-clipped lobe existed, and
+findings 2-5 are why it does. With the default "clamped_cosine" (32^2, RSM 32, measured in
+tests/test_pipeline.py): a lit plane alone shows 0.10% of its direct light instead of 3.4%,
+mesh_torus_knot's ratio is 1.070 instead of 1.141, mirror_floor's k_s = 0 rest 1.027 instead of
+1.347.
 """
 from __future__ import annotations
 
@@ -81,6 +88,7 @@ import time
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+EMISSION = "clamped_cosine"   # the VSGLs' diffuse_emission (--emission)
 AOVS = ("indirect_diffuse", "indirect_glossy", "indirect")
 
 
@@ -124,7 +132,8 @@ def jittered(d: dict, dx: float, dy: float) -> dict:
 
 
 def _render(r, m, rsm, count=None):
-    kw = dict(vsgl_sampling="mip", vsgl_count=count or rsm * rsm * 6) if m == "vsgl" else {}
+    kw = (dict(vsgl_sampling="mip", vsgl_count=count or rsm * rsm * 6, diffuse_emission=EMISSION)
+          if m == "vsgl" else {})
     t0 = time.perf_counter()
     f = r.render(m, **kw)
     return f, time.perf_counter() - t0
@@ -343,10 +352,14 @@ def main(argv=None):
     p.add_argument("--plane-leak", type=int, default=None, metavar="OBJ",
                    help="split the excess by object OBJ's pixels and render OBJ alone (see plane_leak)")
     p.add_argument("--vsgl-count", type=int, default=None, help="VSGLs (default: every texel); rows 'vsglN'")
+    p.add_argument("--emission", default="clamped_cosine", choices=["clamped_cosine", "vmf"],
+                   help="the VSGLs' diffuse emission (the committed tables: vmf)")
     p.add_argument("--json", default=os.path.join(ROOT, "bench", "results", "vpl_convergence.json"))
     p.add_argument("--save", default=None, help="also save every render's AOVs here (.npz)")
     p.add_argument("--tables-only", action="store_true", help="render nothing: rewrite the .md from the .json")
     a = p.parse_args(argv)
+    global EMISSION
+    EMISSION = a.emission
     if a.tables_only:
         a.scenes = []
     objects = [int(i) for i in a.objects.split(",")] if a.objects else None
