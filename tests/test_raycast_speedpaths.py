@@ -73,3 +73,29 @@ def test_one_chunk_and_many_chunks_agree(monkeypatch, chunk):
         np.testing.assert_array_equal(raycast.light_visibility(s, t, gb), base[1])
     finally:
         t.close()
+
+
+def test_ray_log_records_the_rays_embree_traces():
+    """kernel_bench's recorder keeps the float32 rays handed to Embree (the shadow rays of
+    light_visibility's float32 path included): bare embreex on them gives the pipeline's answers."""
+    from vsgl_cl import kernel_bench
+
+    s = vsgl_cl.load_scene(glossy_room(LIGHTS["spot"], res=32))
+    t = raycast.Tracer(s)
+    try:
+        with kernel_bench._RayLog(t) as log:
+            gb = raycast.render_gbuffer(s, t)
+            vis = raycast.light_visibility(s, t, gb)
+        assert [c[0] for c in log.calls] == ["hit", "occ"]
+        _, o, d, _ = log.calls[0]
+        assert o.dtype == d.dtype == np.float32 and o.flags.c_contiguous and d.flags.c_contiguous
+        r = t._embree.run(o, d, output=1)
+        np.testing.assert_array_equal(np.where(r["primID"] >= 0, 0, -1), np.minimum(gb.material.reshape(-1), 0))
+        _, o, d, far = log.calls[1]
+        valid = gb.material.reshape(-1) >= 0
+        bare = t._embree.run(o, d, dists=far.copy(), query="OCCLUDED") == -1
+        np.testing.assert_array_equal(bare, vis[0].reshape(-1)[valid] > 0)
+        assert t.intersect.__func__ is raycast.Tracer.intersect   # the recorder is gone
+        assert "_hits32" not in vars(t) and "_occluded32" not in vars(t)
+    finally:
+        t.close()

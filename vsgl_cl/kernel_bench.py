@@ -1154,29 +1154,32 @@ class Pipeline:
 
 # ============================================================================== Embree
 class _RayLog:
-    """Records the rays a Tracer casts (one untimed pass) so bare embreex can trace the same."""
+    """Records the rays a Tracer casts (one untimed pass) so bare embreex can trace the same: it
+    wraps Tracer._hits32 / _occluded32, the two calls into Embree, so it keeps the float32
+    frame-relative rays exactly as Embree gets them, whichever path (intersect, visible or the
+    float32 shadow path of light_visibility) built them."""
 
     def __init__(self, tracer):
         self.tracer, self.calls = tracer, []
 
     def __enter__(self):
         t = self.tracer
-        self._i, self._v = t.intersect, t.visible
+        self._h, self._o = t._hits32, t._occluded32
+        f32 = lambda a: np.array(a, np.float32, order="C").reshape(-1, 3)
 
-        def intersect(o, d):
-            self.calls.append(("hit", np.array(o, np.float64).reshape(-1, 3), np.array(d, np.float32).reshape(-1, 3), None))
-            return self._i(o, d)
+        def hits(o, d):
+            self.calls.append(("hit", f32(o), f32(d), None))
+            return self._h(o, d)
 
-        def visible(o, d, far):
-            self.calls.append(("occ", np.array(o, np.float64).reshape(-1, 3), np.array(d, np.float32).reshape(-1, 3),
-                               np.array(far, np.float32).reshape(-1)))
-            return self._v(o, d, far)
+        def occluded(o, d, far):
+            self.calls.append(("occ", f32(o), f32(d), np.array(far, np.float32).reshape(-1)))
+            return self._o(o, d, far)
 
-        t.intersect, t.visible = intersect, visible
+        t._hits32, t._occluded32 = hits, occluded
         return self
 
     def __exit__(self, *exc):
-        del self.tracer.intersect, self.tracer.visible   # back to the class methods
+        del self.tracer._hits32, self.tracer._occluded32   # back to the class methods
 
 
 def embree_bench(pipe: Pipeline, runs: int) -> dict:
@@ -1193,10 +1196,7 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
         for f in stages.values():
             f()
     rays = sum(len(c[1]) for c in log.calls)
-    batches = []
-    for kind, o, d, far in log.calls:
-        o32 = np.ascontiguousarray(o - tr.origin, np.float32)
-        batches.append((kind, o32, np.ascontiguousarray(d), far))
+    batches = log.calls   # contiguous float32 copies of what Embree traced
     emb = tr._embree
     pool = ThreadPoolExecutor(raycast.THREADS) if raycast.THREADS > 1 else None
     chunk = raycast._CHUNK

@@ -108,12 +108,6 @@ class Tracer:
         np.subtract(x.reshape(-1), self._tiled_origin(x.size), out=out.reshape(-1))
         return out
 
-    def _world(self, rel):
-        """(n, 3) points relative to self.origin -> float64 world points (the flat add of
-        _relative32; _relative32 of the result gives `rel` back, to float32 rounding)."""
-        rel = np.ascontiguousarray(rel)
-        return (rel.reshape(-1) + self._tiled_origin(rel.size)).reshape(-1, 3)
-
     def _tiled_origin(self, size):
         """self.origin repeated to `size` float64 values (cached, grown by doubling)."""
         tiled = self._tiled
@@ -131,7 +125,16 @@ class Tracer:
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray):
         """Closest hits of (n, 3) world-space rays -> (tfar, prim, u, v); prim is -1 for a miss."""
-        o, d = self._relative32(origins), self._dirs32(dirs)
+        return self._hits32(self._relative32(origins), self._dirs32(dirs))
+
+    def visible(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
+        """(n,) bool: True where nothing is hit within (0, tfar) along each world-space ray."""
+        far = np.array(tfar, np.float32).reshape(-1)   # a copy: embreex overwrites it
+        return self._occluded32(self._relative32(origins), self._dirs32(dirs), far)
+
+    # The two calls into Embree: float32 (n, 3) rays relative to self.origin, any strides (embreex
+    # reads them; tests/test_raycast_speedpaths.py). kernel_bench's ray recorder wraps these two.
+    def _hits32(self, o, d):
         n = len(o)
         if n <= _CHUNK:   # one chunk: embreex's own arrays, no copies
             self.rays_traced += n
@@ -149,10 +152,8 @@ class Tracer:
         self._map(run, n)
         return t, prim, u, v
 
-    def visible(self, origins: np.ndarray, dirs: np.ndarray, tfar: np.ndarray) -> np.ndarray:
-        """(n,) bool: True where nothing is hit within (0, tfar) along each world-space ray."""
-        o, d = self._relative32(origins), self._dirs32(dirs)
-        far = np.array(tfar, np.float32).reshape(-1)   # a copy: embreex overwrites it
+    def _occluded32(self, o, d, far):
+        """visible() on float32 frame-relative rays; `far` (n,) float32 is overwritten."""
         out = np.empty(len(o), bool)
 
         def run(a, b):
@@ -214,7 +215,10 @@ class Tracer:
         t, prim, u, v = self.intersect(origins, dirs)
         hit = prim >= 0
         tab = self._table32()
-        g = np.take(tab, prim, axis=1)   # prim -1 takes the last triangle
+        # intp indices and mode="wrap" (prim -1 takes the last triangle): np.take's default int32
+        # conversion and bounds checks cost ~2x the gather itself (~0.1 ms a 64 x 64 call).
+        p = prim.astype(np.intp)
+        g = np.take(tab, p, axis=1, mode="wrap")
         d = np.asarray(dirs).reshape(-1, 3).T.astype(np.float32)
         if len(tab) == 15:   # flat shading: ns per triangle, on ng's side already
             pos, ng, ns = g[0:3], g[9:12], g[12:15]
@@ -234,8 +238,15 @@ class Tracer:
             side = np.where(c > 0, np.float32(-1), np.float32(1))
             ns *= np.where(_dot(ns, ng) < 0, -side, side)
         ng *= side
-        mat = np.where(hit, np.take(self.scene.tri_material, prim), np.int32(-1)).astype(np.int32, copy=False)
+        mat = np.take(self._material_table(), p, mode="wrap")   # -1 takes the appended -1
         return hit, pos, ns, ng, mat, np.abs(c)
+
+    def _material_table(self):
+        """scene.tri_material as int32 with -1 appended (the material of a miss, prim -1)."""
+        tab = getattr(self, "_mat32", None)
+        if tab is None:
+            tab = self._mat32 = np.append(np.asarray(self.scene.tri_material, np.int32), np.int32(-1))
+        return tab
 
     def _table32(self):
         """float32 planes per triangle for _surface32, from the float64 values of _surface_table:
@@ -453,7 +464,8 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
         pos = np.where(hit, pos, start)
         ns = np.where(hit, ns, to_light.reshape(-1, 3).T)
     phi = _rows(np.asarray(color, np.float64)[:, None] * np.where(hit, weight, 0.0), n, n)
-    texels = lambda a: np.take(a, mat, axis=0).reshape(n, n, -1)
+    mi = mat.astype(np.intp)   # -1 takes the zero row (see Tracer._surface32 for intp / wrap)
+    texels = lambda a: np.take(a, mi, axis=0, mode="wrap").reshape(n, n, -1)
     return RSM(light=light, face=face, projection=projection, position=_rows(pos, n, n), normal=_rows(ns, n, n),
                to_light=to_light, flux=phi, flux_diffuse=phi * texels(m["diffuse"]),
                flux_specular=phi * texels(m["specular"]), roughness=texels(m["roughness"]).reshape(n, n),
@@ -494,10 +506,11 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
             o = p + np.where(_dot(ng, wl) >= 0, eps, -eps) * ng
             t = lp - o
             far = np.maximum(np.sqrt(_dot(t, t)) - eps, np.float32(0))
-            wl = _rows(wl, len(far))
-        # visible() takes world rays (and subtracts tracer.origin again)
-        o = tracer._world(_rows(o, o.shape[1])) if same else _rows(o, o.shape[1]) + fo
-        vis = tracer.visible(o, wl, np.broadcast_to(far, o.shape[:1]))
+            wl = wl.T
+        if same:   # Embree takes the (n, 3) views of the planes as they are (~0.06 ms a light at 64 x 64)
+            vis = tracer._occluded32(o.T, wl, np.array(np.broadcast_to(far, o.shape[1:]), np.float32))
+        else:      # visible() takes world rays (and subtracts tracer.origin)
+            vis = tracer.visible(_rows(o, o.shape[1]) + fo, wl, np.broadcast_to(far, o.shape[1:]))
         if every:
             out[i] = vis
         else:
