@@ -4,9 +4,9 @@
 
    Build options: DIFFUSE_METHOD 0 = accurate (Tokuyoshi 2024, §5.3c), 1 = sg_cosine (§5.3a);
    GLOSSY_METHOD 0 = ndf_filtering (§5.4c), 1 = asg (§5.4b); DIFFUSE_EMISSION 0 = the vMF fit of
-   §2.4, 1 = horizon-clipped (sg.h sg_emission_at, its per-VSGL factors
-   from sg_emission, built with VW = 1); HAVE_GLOSSY_RECEIVERS,
-   HAVE_DIFFUSE_LOBES, HAVE_SPECULAR_LOBES 0 compile those paths out (vsgl_cl.effects). */
+   §2.4, 1 = horizon-clipped (sg.h sg_emission_at; its per-VSGL factors come from
+   sg_emission_prepare, a VW = 1 build of this file); HAVE_GLOSSY_RECEIVERS, HAVE_DIFFUSE_LOBES,
+   HAVE_SPECULAR_LOBES 0 compile those paths out (vsgl_cl.effects). */
 #include "common.h"
 #include "sg.h"
 

@@ -1,5 +1,6 @@
 """The VSGL pipeline end to end on the shipped scenes (method "vsgl" against method "vpl")."""
 import copy
+import json
 
 import numpy as np
 import pytest
@@ -235,8 +236,6 @@ def test_cli_emission_flag_chooses_the_diffuse_lobe(tmp_path, capsys):
     path = SCENE_FILES[SCENE_IDS.index("mesh_torus_knot")]
     d = _small(path, 16)
     scene = tmp_path / "s.json"
-    import json
-
     scene.write_text(json.dumps(d))
     imgs = {}
     for em in EMISSIONS:

@@ -1285,7 +1285,6 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
     from .shading import prepare_emission
 
     emission = prepare_emission(rt, pipe.vsgl_buf, pipe.vsgl_count, pipe.defines)   # the same for every build
-    rt.queue.finish()
     outs = {}
 
     def image():

@@ -12,7 +12,7 @@ EMISSION_CODES = {"vmf": 0, "clamped_cosine": 1}
 def shading_defines(options: dict, effects=None) -> dict:
     d = {"DIFFUSE_METHOD": DIFFUSE_CODES[options["diffuse_method"]],
          "GLOSSY_METHOD": GLOSSY_CODES[options["glossy_method"]],
-         "DIFFUSE_EMISSION": EMISSION_CODES[options.get("diffuse_emission", "clamped_cosine")]}
+         "DIFFUSE_EMISSION": EMISSION_CODES[options["diffuse_emission"]]}
     if effects is not None:
         d.update(effects.defines())
     return d
