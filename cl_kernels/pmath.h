@@ -6,8 +6,8 @@
    -DVSGL_PLAIN_MATH=<mask> (device.Runtime: all bits on CPUs, none on GPUs; env VSGL_PLAIN_MATH)
    maps each group to the plain form below or to the built-in:
      PM_MINMAX (1): fmax fmin clamp select;   PM_EXP (2): exp;   PM_SPECIAL (4): expm1 erf erfc.
-   Accuracy (kernel_bench measures it against float64): exp ~1 ulp, expm1 ~2 ulp, erfc < 1.2e-7
-   relative plus 6e-8 x^2 from the rounding of x^2 in its exponent, erf < 2e-7 relative.
+   Accuracy (kernel_bench measures it against float64): exp ~1 ulp, expm1 ~2 ulp, erfc < 4.2e-7
+   relative plus 6e-8 x^2 from the rounding of x^2 in its Gaussian, erf < 4e-7 relative.
    Differences from the built-ins, all outside the values the kernels pass:
    - pm_max(a, b) = a > b ? a : b: a NaN `a` gives b, as fmax does, but a NaN `b` gives NaN, so
      the possibly-NaN operand goes first;
@@ -73,10 +73,11 @@ PLAIN_EXP(float, int, as_int, as_float)
 PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS)
 #endif
 
-/* expm1: Taylor series to x^9 on |x| < ln 2 (truncation < 1.1e-8 relative), exp(x) - 1 outside,
-   where |exp(x) - 1| >= 1/2 does not cancel. */
+/* expm1: Taylor series to x^9 on |x| < ln 2 (truncation < 1.1e-8 relative; plain_expm1_small,
+   valid there only), exp(x) - 1 outside, where |exp(x) - 1| >= 1/2 does not cancel.
+   plain_expm1_from takes ex = exp(x) from a caller that needs it too (e^-lam and E(-lam)). */
 #define PLAIN_EXPM1(T)                                                                              \
-    PLAIN T plain_expm1(T x) {                                                                     \
+    PLAIN T plain_expm1_small(T x) {                                                               \
         T p = x * (1.0f / 362880.0f) + (1.0f / 40320.0f);                                          \
         p = p * x + (1.0f / 5040.0f);                                                              \
         p = p * x + (1.0f / 720.0f);                                                               \
@@ -84,36 +85,46 @@ PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS)
         p = p * x + (1.0f / 24.0f);                                                                \
         p = p * x + (1.0f / 6.0f);                                                                 \
         p = p * x + 0.5f;                                                                          \
-        p = p * (x * x) + x;                                                                       \
-        return plain_select(plain_exp(x) - 1.0f, p, x > -0.693147f && x < 0.693147f);              \
-    }
+        return p * (x * x) + x;                                                                    \
+    }                                                                                              \
+    PLAIN T plain_expm1_from(T x, T ex) {                                                          \
+        return plain_select(ex - 1.0f, plain_expm1_small(x), x > -0.693147f && x < 0.693147f);     \
+    }                                                                                              \
+    PLAIN T plain_expm1(T x) { return plain_expm1_from(x, plain_exp(x)); }
 PLAIN_EXPM1(float)
 #if VW > 1
 PLAIN_EXPM1(real)
 #endif
 
-/* erfc: the Chebyshev fit of Numerical Recipes' erfcc (fractional error < 1.2e-7 for all x)
-   with t = 1/(1 + |x|/2); erfc(-x) = 2 - erfc(x). erf: the odd Taylor series to x^15 on
-   |x| < 1/2 (relative accuracy as erf -> 0), 1 - erfc(|x|) with the sign of x outside, which
-   is exactly 1 from |x| >= 4 on (erfc(4) = 1.5e-8 < 2^-25, half an ulp below 1). Each of the
-   two forms is evaluated only where some lane (ANY: of a VW-lane mask) needs it; a lane the
-   taken branches do not cover gets the value the skipped form would have given. */
+/* erfc(x) = t Q(t) e^{-x^2} with t = 1/(1 + |x|/2), erfc(-x) = 2 - erfc(x). Q = erfcx(|x|) / t is
+   smooth on t in (0, 1] (Q(0) = 1/(2 sqrt(pi)), Q(1) = 1); its degree-10 polynomial was fitted
+   for this file (weighted Chebyshev least squares on scipy's erfcx, coefficients rounded to
+   float32 one at a time from the top, the rest refitted): relative error < 4.2e-7 in float32 plus
+   6e-8 x^2 from the rounding of x^2 in e^{-x^2}. The Gaussian is a separate factor, so
+   plain_erfc_from takes g = e^{-x^2} from a caller that needs it too (sg_psi_at).
+   erf: the odd Taylor series to x^15 on |x| < 1/2 (relative accuracy as erf -> 0), 1 - erfc(|x|)
+   with the sign of x outside, which is exactly 1 from |x| >= 4 on (erfc(4) = 1.5e-8 < 2^-25, half
+   an ulp below 1). Each of the two forms is evaluated only where some lane (ANY: of a VW-lane
+   mask) needs it; a lane the taken branches do not cover gets the value the skipped form would
+   have given. */
 #define PLAIN_ERF(T, ANY)                                                                           \
-    PLAIN T plain_erfc(T x) {                                                                      \
+    PLAIN T plain_erfc_from(T x, T g) {                                                            \
         T z = plain_select(x, -x, x < 0.0f);                                                       \
         T t = 1.0f / (0.5f * z + 1.0f);                                                            \
-        T p = t * 0.17087277f - 0.82215223f;                                                       \
-        p = p * t + 1.48851587f;                                                                   \
-        p = p * t - 1.13520398f;                                                                   \
-        p = p * t + 0.27886807f;                                                                   \
-        p = p * t - 0.18628806f;                                                                   \
-        p = p * t + 0.09678418f;                                                                   \
-        p = p * t + 0.37409196f;                                                                   \
-        p = p * t + 1.00002368f;                                                                   \
-        p = p * t - 1.26551223f;                                                                   \
-        T r = t * plain_exp(p - z * z);                                                            \
+        T q = t * 0.0423652045f - 0.230826646f;                                                    \
+        q = q * t + 0.48593542f;                                                                   \
+        q = q * t - 0.446516693f;                                                                  \
+        q = q * t + 0.126670823f;                                                                  \
+        q = q * t - 0.0570282824f;                                                                 \
+        q = q * t + 0.0929484814f;                                                                 \
+        q = q * t + 0.175382435f;                                                                  \
+        q = q * t + 0.246880651f;                                                                  \
+        q = q * t + 0.282093793f;                                                                  \
+        q = q * t + 0.282094806f;                                                                  \
+        T r = (t * q) * g;                                                                         \
         return plain_select(r, 2.0f - r, x < 0.0f);                                                \
     }                                                                                              \
+    PLAIN T plain_erfc(T x) { return plain_erfc_from(x, plain_exp(-(x * x))); }                    \
     PLAIN T plain_erf(T x) {                                                                       \
         T z = plain_select(x, -x, x < 0.0f);                                                       \
         T q = 1.0f;                                                                                \
@@ -158,12 +169,18 @@ PLAIN_ERF(real, any)
 #endif
 #if VSGL_PLAIN_MATH & PM_SPECIAL
 #define pm_expm1 plain_expm1
+#define pm_expm1_small plain_expm1_small
+#define pm_expm1_from plain_expm1_from
 #define pm_erf plain_erf
 #define pm_erfc plain_erfc
-#else
+#define pm_erfc_from plain_erfc_from
+#else   /* the built-ins ignore the shared factor; the compiler drops its computation */
 #define pm_expm1 expm1
+#define pm_expm1_small expm1
+#define pm_expm1_from(x, ex) expm1(x)
 #define pm_erf erf
 #define pm_erfc erfc
+#define pm_erfc_from(x, g) erfc(x)
 #endif
 
 #endif

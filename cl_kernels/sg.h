@@ -27,9 +27,14 @@
 #define SG_LAMBERT_SHARPNESS 2.292504f
 #define SG_LAMBERT_AXIS_LENGTH 0.5749255544f
 
-/* E(x) = (e^x - 1)/x with E(0) = 1, via expm1: full precision as x -> 0 (§1.2). */
+/* E(x) = (e^x - 1)/x with E(0) = 1, via expm1: full precision as x -> 0 (§1.2); from ex = e^x
+   when the caller has it. */
+inline real sg_expm1_over_x_from(real x, real ex) {
+    return pm_select(pm_expm1_from(x, ex) / x, (real)1.0f, x == 0.0f);
+}
+
 inline real sg_expm1_over_x(real x) {
-    return pm_select(pm_expm1(x) / x, (real)1.0f, x == 0.0f);
+    return sg_expm1_over_x_from(x, pm_exp(x));
 }
 
 /* Integral of G over the sphere: 4 pi E(-2 lam) = 2 pi (1 - e^{-2 lam}) / lam (§1.2), the second
@@ -103,13 +108,13 @@ inline real sg_hemi_factor(real z, real lam) {
    2 pi [e^-lam + (1 - e^-lam) s] E(-lam). */
 inline real sg_hemisphere_integral(real z, real lam) {
     real e = pm_exp(-lam);
-    return 2.0f * M_PI_F * (e - pm_expm1(-lam) * sg_hemi_factor(z, lam)) * sg_expm1_over_x(-lam);
+    return 2.0f * M_PI_F * (e - pm_expm1_from(-lam, e) * sg_hemi_factor(z, lam)) * sg_expm1_over_x_from(-lam, e);
 }
 
 /* Fraction of a vMF lobe above the horizon (Tokuyoshi et al. 2024, §1.6). */
 inline real vmf_hemisphere_fraction(real z, real lam) {
     real e = pm_exp(-lam);
-    return (e - pm_expm1(-lam) * sg_hemi_factor(z, lam)) / (1.0f + e);
+    return (e - pm_expm1_from(-lam, e) * sg_hemi_factor(z, lam)) / (1.0f + e);
 }
 
 /* U(lam) = (1/2pi) int G cos over the hemisphere with the axis at the pole, and L(lam), the same
@@ -128,8 +133,9 @@ inline void sg_cosine_bounds(real lam, real e, real E, real il, real *up, real *
 
 /* Psi(z, lam) = (1/pi) int G(w; xi, lam) max(n.w, 0) dw with z = n.xi, the accurate form of
    Tokuyoshi et al. 2024 (§5.3c): 2 [L + (U - L) f(z, lam)]. Its factors that depend on lam alone
-   (sg_psi_of) are kept apart, so a lobe of fixed sharpness pays only the z part (sg_psi_at). */
-typedef struct { real t, erfc_t, inv_t, up, lo; } sg_psi;
+   (sg_psi_of) are kept apart, so a lobe of fixed sharpness pays only the z part (sg_psi_at);
+   g = e^{-t^2} is erfc(t)'s Gaussian, shared with sg_psi_at. */
+typedef struct { real t, g, erfc_t, inv_t, up, lo; } sg_psi;
 
 /* From el = e^-lam and El = E(-lam), which a caller may share (sg_integral_from). */
 inline sg_psi sg_psi_from(real lam, real el, real El) {
@@ -141,20 +147,25 @@ inline sg_psi sg_psi_from(real lam, real el, real El) {
        E/lam^2 would overflow, t < 1e-4 and the t -> 0 branch is taken whatever l is. */
     real l = pm_max(lam, 1e-18f), il = 1.0f / l;
     p.t = sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
-    p.erfc_t = pm_erfc(p.t);
+    p.g = pm_exp(-(p.t * p.t));
+    p.erfc_t = pm_erfc_from(p.t, p.g);
     p.inv_t = 1.0f / (2.0f * sqrt(M_PI_F) * pm_max(p.t, FLT_MIN));
     sg_cosine_bounds(lam, el, El, il, &p.up, &p.lo);   /* il = 1/lam there: lam > 0.5 */
     return p;
 }
 
 inline sg_psi sg_psi_of(real lam) {
-    return sg_psi_from(lam, pm_exp(-lam), sg_expm1_over_x(-lam));
+    real e = pm_exp(-lam);
+    return sg_psi_from(lam, e, sg_expm1_over_x_from(-lam, e));
 }
 
 inline real sg_psi_at(sg_psi p, real z) {
     z = pm_clamp(z, -1.0f, 1.0f);
-    real t = p.t, tz2 = t * t * z * z;
-    real f = 0.5f * (z * pm_erfc(-t * z) + p.erfc_t) - pm_exp(-tz2) * pm_expm1(t * t * (z * z - 1.0f)) * p.inv_t;
+    /* one Gaussian gz = e^{-t^2 z^2}, shared by erfc(-t z) and the term gz (e^a - 1), a = t^2 (z^2 - 1)
+       <= 0, which is g - gz where |a| >= ln 2 (e^a <= 1/2: no cancellation) and gz expm1(a) inside */
+    real t = p.t, tz = t * z, gz = pm_exp(-(tz * tz)), a = t * t * (z * z - 1.0f);
+    real m = pm_select(p.g - gz, gz * pm_expm1_small(a), a > -0.693147f);
+    real f = 0.5f * (z * pm_erfc_from(-tz, gz) + p.erfc_t) - m * p.inv_t;
     f = pm_select(pm_clamp(f, 0.0f, 1.0f), 0.5f * (1.0f + z), t < SG_TINY_T);
     return 2.0f * (p.lo + (p.up - p.lo) * f);
 }

@@ -21,7 +21,7 @@
 #endif
 
 #define VSGL_STRIDE 5
-#define EMISSION_STRIDE 2   /* float4 per VSGL: (t, erfc t, inv_t, up) (lo, ratio, lam_v, 0) */
+#define EMISSION_STRIDE 2   /* float4 per VSGL: (t, erfc t, inv_t, up) (lo, ratio, lam_v, g) */
 
 /* One lobe's contribution per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3),
    glossy += amp L_s/C_in (x k_s later, §5.4). `pos`: the VSGL's positional part, shared by its
@@ -30,7 +30,7 @@ inline void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_fr
     sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
     L.amp *= scale;
     /* e^-lam and E(-lam) of the lobe, shared by Psi's bounds and the glossy sg_integral (§1.2) */
-    real e = pm_exp(-L.lam), E = sg_expm1_over_x(-L.lam);
+    real e = pm_exp(-L.lam), E = sg_expm1_over_x_from(-L.lam, e);
 #if DIFFUSE_METHOD == 0
     real td = L.amp * sg_psi_at(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis));
 #else
@@ -57,7 +57,7 @@ inline sg_emission load_emission(__global const float4 *p) {
     float4 a = p[0], b = p[1];
     sg_emission e;
     e.psi.t = a.x; e.psi.erfc_t = a.y; e.psi.inv_t = a.z; e.psi.up = a.w;
-    e.psi.lo = b.x; e.ratio = b.y; e.lam_v = b.z;
+    e.psi.lo = b.x; e.ratio = b.y; e.lam_v = b.z; e.psi.g = b.w;
     return e;
 }
 
@@ -111,6 +111,6 @@ __kernel void sg_emission_prepare(int nvsgl, __global const float4 *vsgl, __glob
     if (k >= nvsgl) return;
     sg_emission e = sg_emission_of(vsgl[VSGL_STRIDE * k + 1].w);
     out[EMISSION_STRIDE * k] = (float4)(e.psi.t, e.psi.erfc_t, e.psi.inv_t, e.psi.up);
-    out[EMISSION_STRIDE * k + 1] = (float4)(e.psi.lo, e.ratio, e.lam_v, 0.0f);
+    out[EMISSION_STRIDE * k + 1] = (float4)(e.psi.lo, e.ratio, e.lam_v, e.psi.g);
 }
 #endif

@@ -14,7 +14,8 @@ from vsgl_cl import VSGLSet, cli, kernel_bench as kb, sgmath
 #   r3_dot      a.x*b.x + a.y*b.y + a.z*b.z                        3 mul + 2 add            = 5
 #   r3_cross    3 x (a*b - a*b)                                    6 mul + 3 sub            = 9
 #   r3_normalize_or  dot 5, fmax, rsqrt, r3_mul 3, r3_select 3     (+ 1 compare)            = 13
-#   sg_expm1_over_x  select(expm1(x) / x, 1, x == 0)               expm1, /, select         = 3
+#   sg_expm1_over_x  sg_expm1_over_x_from(x, exp(x)):
+#               select(expm1_from(x, ex) / x, 1, x == 0)            exp, expm1, /, select    = 4
 #   sg_integral select(2*pi (folded) * (-expm1(-2*lam) / lam), 4*pi, lam == 0)
 #                                                   2 mul, neg, expm1, /, select (+ 1 compare) = 6
 #   sg_product  2 fmin (the 2^41 clamps); u: 2 r3_mul + r3_add 9; sqrt(dot) 6; r3_sub 3;
@@ -24,7 +25,7 @@ from vsgl_cl import VSGLSet, cli, kernel_bench as kb, sgmath
 #               scale = inv_v * const 1                                                     = 20
 #   sg_incoming_lobe  -xi_v 1 + sg_product 40 + exp * scale 2; the rare `if (RANY(tiny))`
 #               rescue (§7 #18) is not counted                                              = 43
-HAND = {"r3_dot": 5, "r3_cross": 9, "r3_normalize_or": 13, "sg_expm1_over_x": 3, "sg_integral": 6,
+HAND = {"r3_dot": 5, "r3_cross": 9, "r3_normalize_or": 13, "sg_expm1_over_x": 4, "sg_integral": 6,
         "sg_product": 40, "sg_position_of": 20, "sg_incoming_lobe": 43}
 
 
