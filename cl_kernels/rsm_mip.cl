@@ -1,5 +1,5 @@
-/* The RSM moment pyramid (VSGL_MATH.md §3.1-3.2, §3.5). Built with VW = 1: one texel per
-   work-item.
+/* The RSM moment pyramid (VSGL_MATH.md §3.1-3.2, §3.5). rsm_moments: VW texels per work-item
+   (common.h lanes); mip_reduce: one pyramid block per work-item.
 
    Input, per texel (vsgl_cl/pyramid.py packs it from the Embree RSM), VPL_STRIDE float4:
      (y, A_p) (n_p, alpha) (w_l, separable) (P_d, 0) (P_s, 0)
@@ -16,50 +16,95 @@
 
 #define VPL_STRIDE 5
 
-/* Specular VPL lobe (§2.4): axis reflect(-w_i, m) about the dominant visible normal m
-   (Dupuy & Benyoub 2023), sharpness (2/alpha^2 - 2) m_z / (4 |w_i.m|), both capped at 2^41. */
-inline void specular_lobe(float3 n, float3 wi, float alpha, float3 *axis, float *lam) {
-    float a2 = alpha * alpha;
-    float wz = dot(n, wi);
-    float3 wxy = wi - wz * n;
-    float xy2 = pm_max(dot(wxy, wxy), 0.0f);
-    float t = sqrt(a2 * xy2 + wz * wz);
-    /* t + wz cancels for wz < 0: use alpha^2 |w_xy|^2 / (t - wz) there (§7 #12) */
-    float tz = wz >= 0.0f ? t + wz : a2 * xy2 / pm_max(t - wz, FLT_MIN);
-    float3 m = a2 * wxy + tz * n;
-    float ml = length(m);
-    m = ml > FLT_MIN ? m / ml : n;
-    float wm = dot(wi, m);
-    *axis = 2.0f * wm * m - wi;
-    float lh = pm_min(2.0f / a2 - 2.0f, SG_LAMBDA_MAX);
-    *lam = pm_min(lh * dot(m, n) / pm_max(4.0f * fabs(wm), FLT_MIN), SG_LAMBDA_MAX);
+/* PoCL's float3 dot(): (x x' + y y') + z z', unfused. Lanes (VW > 1)
+   compute it the same way, so their moments equal the VW = 1 build's bit for bit there. */
+inline real lane_dot(real3 a, real3 b) {
+#if VW == 1
+    return dot((float3)(a.x, a.y, a.z), (float3)(b.x, b.y, b.z));
+#else
+    real xx = a.x * b.x, yy = a.y * b.y, zz = a.z * b.z;
+    return (xx + yy) + zz;
+#endif
 }
 
+/* PoCL's float3 length() (libclc's): sqrt(dot) with the vector rescaled by 2^86 where dot < FLT_MIN
+   and by 2^-65 where it overflows. */
+inline real lane_length(real3 a) {
+#if VW == 1
+    return length((float3)(a.x, a.y, a.z));
+#else
+    real l2 = lane_dot(a, a);
+    real3 s = r3_mul(a, 0x1.0p+86f), b = r3_mul(a, 0x1.0p-65f);
+    real big = pm_select(sqrt(l2), sqrt(lane_dot(b, b)) * 0x1.0p+65f, l2 == INFINITY);
+    return pm_select(big, sqrt(lane_dot(s, s)) * 0x1.0p-86f, l2 < FLT_MIN);
+#endif
+}
+
+/* Specular VPL lobe (§2.4): axis reflect(-w_i, m) about the dominant visible normal m
+   (Dupuy & Benyoub 2023), sharpness (2/alpha^2 - 2) m_z / (4 |w_i.m|), both capped at 2^41. */
+inline void specular_lobe(real3 n, real3 wi, real alpha, real3 *axis, real *lam) {
+    real a2 = alpha * alpha;
+    real wz = lane_dot(n, wi);
+    real3 wxy = r3(wi.x - wz * n.x, wi.y - wz * n.y, wi.z - wz * n.z);
+    real xy2 = pm_max(lane_dot(wxy, wxy), 0.0f);
+    real t = sqrt(a2 * xy2 + wz * wz);
+    /* t + wz cancels for wz < 0: use alpha^2 |w_xy|^2 / (t - wz) there (§7 #12) */
+    real tz = pm_select(a2 * xy2 / pm_max(t - wz, FLT_MIN), t + wz, wz >= 0.0f);
+    real3 m = r3(a2 * wxy.x + tz * n.x, a2 * wxy.y + tz * n.y, a2 * wxy.z + tz * n.z);
+    real ml = lane_length(m);
+    m = r3_select(n, r3(m.x / ml, m.y / ml, m.z / ml), ml > FLT_MIN);
+    real wm = lane_dot(wi, m);
+    *axis = r3(2.0f * wm * m.x - wi.x, 2.0f * wm * m.y - wi.y, 2.0f * wm * m.z - wi.z);
+    real lh = pm_min(2.0f / a2 - 2.0f, SG_LAMBDA_MAX);
+    *lam = pm_min(lh * lane_dot(m, n) / pm_max(4.0f * fabs(wm), FLT_MIN), SG_LAMBDA_MAX);
+}
+
+/* Level-0 moments, VW consecutive texels of face f per work-item (lanes; common.h): the specular
+   lobe and its Banerjee axis length (the cost) run in `real` lanes, the records are read and
+   written per lane. Lanes past the face's last texel compute its copy and store nothing. 1-D:
+   global id = f * items + i with items = ceil(texels_per_face / VW), so the host picks the local
+   size (device.Runtime.local_size; PoCL's own choice ran one work-group, one core). */
 __kernel void rsm_moments(int texels_per_face, int face_stride, __global const float4 *vpl,
                           __global const float4 *origins, __global float4 *pyramid) {
-    int t = get_global_id(0), f = get_global_id(1);
-    int src = f * texels_per_face + t;
-    __global const float4 *v = vpl + VPL_STRIDE * src;
-    float3 y = v[0].xyz - origins[f].xyz, n = v[1].xyz, wl = v[2].xyz;
-    float area = v[0].w, alpha = pm_max(v[1].w, ALPHA_MIN);
-    float3 pd = v[3].xyz, ps = v[4].xyz;
-    float wd = pd.x + pd.y + pd.z, ws = ps.x + ps.y + ps.z;
-    float q = dot(y, y) + area * (1.0f / 6.0f);
-    __global float4 *o = pyramid + MOMENT_STRIDE * (f * face_stride + t);
+    int items = (texels_per_face + VW - 1) / VW, g = get_global_id(0);
+    int f = g / items, t0 = (g - f * items) * VW;
+    int lanes = min(VW, texels_per_face - t0);
+    __global const float4 *v = vpl + VPL_STRIDE * (f * texels_per_face + t0);
+#if HAVE_SPECULAR_LOBES
+    float nx[VW], ny[VW], nz[VW], wx[VW], wy[VW], wz[VW], al[VW];
+    for (int j = 0; j < VW; ++j) {
+        __global const float4 *r = v + VPL_STRIDE * min(j, lanes - 1);
+        nx[j] = r[1].x; ny[j] = r[1].y; nz[j] = r[1].z;
+        wx[j] = r[2].x; wy[j] = r[2].y; wz[j] = r[2].z;
+        al[j] = pm_max(r[1].w, ALPHA_MIN);
+    }
+    real3 axis;
+    real lam;
+    specular_lobe(r3(VLOAD(0, nx), VLOAD(0, ny), VLOAD(0, nz)), r3(VLOAD(0, wx), VLOAD(0, wy), VLOAD(0, wz)),
+                  VLOAD(0, al), &axis, &lam);
+    float rs[VW], ax[VW], ay[VW], az[VW];
+    VSTORE(vmf_sharpness_to_axis_length(lam), 0, rs);
+    VSTORE(axis.x, 0, ax); VSTORE(axis.y, 0, ay); VSTORE(axis.z, 0, az);
+#endif
+    float3 org = origins[f].xyz;
+    __global float4 *o = pyramid + MOMENT_STRIDE * (f * face_stride + t0);
+    for (int j = 0; j < lanes; ++j, v += VPL_STRIDE, o += MOMENT_STRIDE) {
+        float3 y = v[0].xyz - org, n = v[1].xyz;
+        float area = v[0].w;
+        float3 pd = v[3].xyz, ps = v[4].xyz;
+        float wd = pd.x + pd.y + pd.z, ws = ps.x + ps.y + ps.z;
+        float q = dot(y, y) + area * (1.0f / 6.0f);
 #if HAVE_DIFFUSE_LOBES
-    o[DIFFUSE_BASE] = (float4)(pd, wd * q);
-    o[DIFFUSE_BASE + 1] = (float4)(wd * SG_LAMBERT_AXIS_LENGTH * n, 0.0f);
-    o[DIFFUSE_BASE + 2] = (float4)(wd * y, 0.0f);
+        o[DIFFUSE_BASE] = (float4)(pd, wd * q);
+        o[DIFFUSE_BASE + 1] = (float4)(wd * SG_LAMBERT_AXIS_LENGTH * n, 0.0f);
+        o[DIFFUSE_BASE + 2] = (float4)(wd * y, 0.0f);
 #endif
 #if HAVE_SPECULAR_LOBES
-    float3 axis;
-    float lam;
-    specular_lobe(n, wl, alpha, &axis, &lam);
-    float rs = vmf_sharpness_to_axis_length(lam);
-    o[SPECULAR_BASE] = (float4)(ps, ws * q);
-    o[SPECULAR_BASE + 1] = (float4)(ws * rs * axis, 0.0f);
-    o[SPECULAR_BASE + 2] = (float4)(ws * y, 0.0f);
+        o[SPECULAR_BASE] = (float4)(ps, ws * q);
+        o[SPECULAR_BASE + 1] = (float4)(ws * rs[j] * (float3)(ax[j], ay[j], az[j]), 0.0f);
+        o[SPECULAR_BASE + 2] = (float4)(ws * y, 0.0f);
 #endif
+    }
 }
 
 /* The reduction (§3.2: sums stay linear, so a level-l texel is the sum of its 2x2 children).

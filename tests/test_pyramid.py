@@ -69,3 +69,40 @@ def test_fused_reduction_is_the_level_by_level_float32_sum(light, n):
         want = (want[:, 0::2, 0::2] + want[:, 0::2, 1::2]) + (want[:, 1::2, 0::2] + want[:, 1::2, 1::2])
         np.testing.assert_array_equal(level(l), want, err_msg=f"level {l}")
     r.close()
+
+
+def _edge_case_vpls(n, faces, seed=3):
+    """(faces * n^2, 5, 4) random VPL records with the specular lobe's hard cases mixed in:
+    alpha 0 and 1, w_i = n and -n (m underflows in length(), §7 #12), zero normal and light vectors."""
+    rng = np.random.default_rng(seed)
+    t = faces * n * n
+    unit = lambda: (lambda a: a / np.linalg.norm(a, axis=1, keepdims=True))(rng.standard_normal((t, 3)))
+    v = np.zeros((t, 5, 4), np.float32)
+    v[:, 0, :3], v[:, 0, 3] = rng.uniform(-5, 5, (t, 3)), rng.uniform(0, 0.01, t)
+    v[:, 1, :3], v[:, 2, :3] = unit(), unit()
+    v[:, 1, 3] = np.exp(rng.uniform(np.log(1e-12), 0, t))
+    v[::7, 1, 3], v[::11, 1, 3] = 0.0, 1.0
+    v[::13, 2, :3], v[::17, 2, :3] = v[::13, 1, :3], -v[::17, 1, :3]
+    v[::19, 1, :3], v[::23, 2, :3] = 0.0, 0.0
+    v[:, 3, :3], v[:, 4, :3] = rng.uniform(0, 1, (t, 3)), rng.uniform(0, 1, (t, 3))
+    v[::5, 3:, :3] = 0.0
+    return v
+
+
+@pytest.mark.parametrize("n, faces", [(2, 6), (4, 1), (32, 2)])
+def test_moment_lanes_equal_one_texel_per_work_item(n, faces):
+    """rsm_moments runs VW texels per work-item in SIMD lanes (a face's last lanes past its texels
+    store nothing): the pyramid equals the VW = 1 build's bit for bit, hard cases included."""
+    from vsgl_cl.device import Runtime
+    recs = _edge_case_vpls(n, faces)
+    origins = np.zeros((faces, 4), np.float32)
+    origins[:, :3] = np.random.default_rng(1).uniform(-1, 1, (faces, 3))
+    got = {}
+    for vw in (1, 16):
+        rt = Runtime(vector_width=vw)
+        vpls = pyramid.VPLs(rt.buffer(recs.reshape(-1, 4)), len(recs), n, faces, rt.buffer(origins), origins,
+                            np.array([[0, faces]], np.int32), np.zeros((2, 3)))
+        pyr = pyramid.build_pyramid(rt, vpls)
+        got[vw] = rt.read(pyr.buffer, (faces, pyr.face_stride, pyr.stride, 4))
+    assert np.isfinite(got[1]).all()
+    np.testing.assert_array_equal(got[16].view(np.uint32), got[1].view(np.uint32))

@@ -113,10 +113,10 @@ def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
     offs, stride = level_offsets(n)
     words = MOMENT_BLOCK * sum(defines.values())
     buf = rt.buffer(nbytes=f * stride * words * 16)
-    kd = {"VW": 1, **defines}
-    rt.run("mip_moments", rt.kernel("rsm_mip", "rsm_moments", kd), (n * n, f), None,
+    # rsm_moments: rt.vw texels per work-item (SIMD lanes on CPUs, one texel on GPUs)
+    rt.run("mip_moments", rt.kernel("rsm_mip", "rsm_moments", defines), (-(-n * n // rt.vw) * f,), None,
            np.int32(n * n), np.int32(stride), vpls.buffer, vpls.origins, buf)
-    reduce = rt.kernel("rsm_mip", "mip_reduce", kd)
+    reduce = rt.kernel("rsm_mip", "mip_reduce", defines)
     for l, d in reduce_plan(len(offs) - 1):
         m = n >> (l + d)
         o = [offs[min(l + j, l + d)] for j in range(5)]
