@@ -41,35 +41,40 @@ typedef CAT(int, VW) rmask;
 #define RANY(m) any(m)
 #endif
 
+/* Every device function is forced inline (PoCL's own `inline` is only a hint): left to itself,
+   PoCL 3.0/3.1 keeps large callees (shade_lobe, sg_hemi_factor) as calls that pass their structs
+   (sg_frame: ~25 vectors) through the stack, and sg_shade ran 10-14% slower. */
+#define INLINE __attribute__((always_inline)) inline
+
 #include "pmath.h"
 
 /* A 3-vector of VW lanes, structure-of-arrays. */
 typedef struct { real x, y, z; } real3;
 
-inline real3 r3(real x, real y, real z) { real3 v; v.x = x; v.y = y; v.z = z; return v; }
-inline real3 r3s(float3 u) { return r3((real)(u.x), (real)(u.y), (real)(u.z)); }
-inline real3 r3_add(real3 a, real3 b) { return r3(a.x + b.x, a.y + b.y, a.z + b.z); }
-inline real3 r3_sub(real3 a, real3 b) { return r3(a.x - b.x, a.y - b.y, a.z - b.z); }
-inline real3 r3_mul(real3 a, real s) { return r3(a.x * s, a.y * s, a.z * s); }
-inline real3 r3_neg(real3 a) { return r3(-a.x, -a.y, -a.z); }
-inline real r3_dot(real3 a, real3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
-inline real3 r3_cross(real3 a, real3 b) {
+INLINE real3 r3(real x, real y, real z) { real3 v; v.x = x; v.y = y; v.z = z; return v; }
+INLINE real3 r3s(float3 u) { return r3((real)(u.x), (real)(u.y), (real)(u.z)); }
+INLINE real3 r3_add(real3 a, real3 b) { return r3(a.x + b.x, a.y + b.y, a.z + b.z); }
+INLINE real3 r3_sub(real3 a, real3 b) { return r3(a.x - b.x, a.y - b.y, a.z - b.z); }
+INLINE real3 r3_mul(real3 a, real s) { return r3(a.x * s, a.y * s, a.z * s); }
+INLINE real3 r3_neg(real3 a) { return r3(-a.x, -a.y, -a.z); }
+INLINE real r3_dot(real3 a, real3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+INLINE real3 r3_cross(real3 a, real3 b) {
     return r3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }
-inline real3 r3_select(real3 a, real3 b, rmask c) {
+INLINE real3 r3_select(real3 a, real3 b, rmask c) {
     return r3(pm_select(a.x, b.x, c), pm_select(a.y, b.y, c), pm_select(a.z, b.z, c));
 }
 /* Unit vector, or `fallback` where the vector is (numerically) zero: no 0/0. */
-inline real3 r3_normalize_or(real3 v, real3 fallback) {
+INLINE real3 r3_normalize_or(real3 v, real3 fallback) {
     real l2 = r3_dot(v, v);
     real3 n = r3_mul(v, rsqrt(pm_max(l2, FLT_MIN)));
     return r3_select(n, fallback, l2 <= FLT_MIN);
 }
 /* Load / store VW consecutive entries of three SoA planes of `n` floats each. */
-inline real3 r3_load(int i, int n, __global const float *a) {
+INLINE real3 r3_load(int i, int n, __global const float *a) {
     return r3(VLOAD(i, a), VLOAD(i, a + n), VLOAD(i, a + 2 * n));
 }
-inline void r3_store(real3 v, int i, int n, __global float *a) {
+INLINE void r3_store(real3 v, int i, int n, __global float *a) {
     VSTORE(v.x, i, a); VSTORE(v.y, i, a + n); VSTORE(v.z, i, a + 2 * n);
 }
 
@@ -91,7 +96,7 @@ inline void r3_store(real3 v, int i, int n, __global float *a) {
 /* Per-pixel material, gathered lane by lane into reals (materials differ between pixels). */
 typedef struct { real3 kd, ks; real alpha; rmask separable; rmask valid; } real_material;
 
-inline real_material load_materials(__global const float4 *materials, __global const int *material, int i) {
+INLINE real_material load_materials(__global const float4 *materials, __global const int *material, int i) {
     float kr[VW], kg[VW], kb[VW], sr[VW], sg[VW], sb[VW], al[VW], se[VW], va[VW];
     for (int j = 0; j < VW; ++j) {
         int m = material[i * VW + j];

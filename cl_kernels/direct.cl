@@ -5,7 +5,7 @@
 #include "ggx.h"
 
 /* Linear-in-angle spot falloff: 1 inside the beam, 0 outside the cutoff (SCENE_FORMAT.md). */
-inline real spot_falloff(real cos_theta, float cutoff, float beam) {
+INLINE real spot_falloff(real cos_theta, float cutoff, float beam) {
     real theta = acos(pm_clamp(cos_theta, -1.0f, 1.0f));
     if (cutoff > beam) return pm_clamp((cutoff - theta) / (cutoff - beam), 0.0f, 1.0f);
     return pm_select((real)0.0f, (real)1.0f, theta <= cutoff);

@@ -6,7 +6,7 @@
 
 /* GGX NDF D(h) = alpha^2 / (pi t^2), t = |n x h|^2 + alpha^2 (n.h)^2 (VSGL_MATH.md §5.2).
    |n x h|^2 replaces 1 - (n.h)^2, which cancels to 0 near the peak when alpha is tiny. */
-inline real ggx_d(real3 n, real3 h, real a2) {
+INLINE real ggx_d(real3 n, real3 h, real a2) {
     real nh = r3_dot(n, h);
     real3 c = r3_cross(n, h);
     real t = pm_max(r3_dot(c, c) + a2 * nh * nh, FLT_MIN);
@@ -15,11 +15,11 @@ inline real ggx_d(real3 n, real3 h, real a2) {
 }
 
 /* Smith "s" term sqrt(alpha^2 + (1 - alpha^2) u_z^2) (VSGL_MATH.md §5.2). */
-inline real smith_s(real a2, real uz) { return sqrt(a2 + (1.0f - a2) * uz * uz); }
+INLINE real smith_s(real a2, real uz) { return sqrt(a2 + (1.0f - a2) * uz * uz); }
 
 /* Specular BRDF D G2 / (4 iz oz) with G2 folded in so nothing divides by a cosine:
    height-correlated: D / (2 (s_i oz + s_o iz)); separable: D / ((iz + s_i)(oz + s_o)). */
-inline real ggx_specular(real3 n, real3 wi, real3 wo, real alpha, rmask separable) {
+INLINE real ggx_specular(real3 n, real3 wi, real3 wo, real alpha, rmask separable) {
     real iz = r3_dot(n, wi), oz = r3_dot(n, wo);
     real a2 = alpha * alpha;
     real3 h = r3_normalize_or(r3_add(wi, wo), n);
@@ -32,7 +32,7 @@ inline real ggx_specular(real3 n, real3 wi, real3 wo, real alpha, rmask separabl
 
 /* Full receiver BRDF (RGB) for per-lane materials; zero below either horizon. Without glossy
    receivers in the scene (vsgl_cl.effects) every k_s is 0 and the GGX term is compiled out. */
-inline real3 brdf_eval(real_material m, real3 n, real3 wi, real3 wo) {
+INLINE real3 brdf_eval(real_material m, real3 n, real3 wi, real3 wo) {
 #if HAVE_GLOSSY_RECEIVERS
     real fs = ggx_specular(n, wi, wo, m.alpha, m.separable);
 #else

@@ -22,7 +22,7 @@
 #define PM_EXP 2
 #define PM_SPECIAL 4
 
-#define PLAIN __attribute__((overloadable)) inline
+#define PLAIN __attribute__((overloadable)) INLINE
 
 /* max / min / select by one compare and one blend. */
 #define PLAIN_MINMAX(T, M)                                                                          \

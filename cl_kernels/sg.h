@@ -29,17 +29,17 @@
 
 /* E(x) = (e^x - 1)/x with E(0) = 1, via expm1: full precision as x -> 0 (§1.2); from ex = e^x
    when the caller has it. */
-inline real sg_expm1_over_x_from(real x, real ex) {
+INLINE real sg_expm1_over_x_from(real x, real ex) {
     return pm_select(pm_expm1_from(x, ex) / x, (real)1.0f, x == 0.0f);
 }
 
-inline real sg_expm1_over_x(real x) {
+INLINE real sg_expm1_over_x(real x) {
     return sg_expm1_over_x_from(x, pm_exp(x));
 }
 
 /* Integral of G over the sphere: 4 pi E(-2 lam) = 2 pi (1 - e^{-2 lam}) / lam (§1.2), the second
    form so that -2 lam cannot overflow (lam up to FLT_MAX). */
-inline real sg_integral(real lam) {
+INLINE real sg_integral(real lam) {
     /* the quotient first: 2 pi (1 - e^{-2 lam}) would round in the subnormal grid for tiny lam */
     return pm_select(2.0f * M_PI_F * (-pm_expm1(-2.0f * lam) / lam), (real)(4.0f * M_PI_F), lam == 0.0f);
 }
@@ -47,13 +47,13 @@ inline real sg_integral(real lam) {
 /* The same from e = e^-lam and E = E(-lam) when a caller has them: 4 pi E(-2 lam) =
    2 pi (1 + e^-lam) E(-lam) (§1.2, (1 - e^-2lam) = (1 - e^-lam)(1 + e^-lam)); no cancellation,
    E in (0, 1]. */
-inline real sg_integral_from(real e, real E) {
+INLINE real sg_integral_from(real e, real E) {
     return 2.0f * M_PI_F * ((1.0f + e) * E);
 }
 
 /* G(w; xi, lam) by the chord length, exp(-lam |w - xi|^2 / 2): keeps relative accuracy near the
    peak when lam is huge (§1.1, §7 #4). */
-inline real sg_eval(real3 w, real3 xi, real lam) {
+INLINE real sg_eval(real3 w, real3 xi, real lam) {
     real3 d = r3_sub(w, xi);
     return pm_exp(-0.5f * lam * r3_dot(d, d));
 }
@@ -61,7 +61,7 @@ inline real sg_eval(real3 w, real3 xi, real lam) {
 /* Product G1 G2 = exp(log_a) G(axis, lam) (§1.4) with the conjugate log-amplitude
    log_a = -lam1 lam2 |xi1 - xi2|^2 / (lam + lam1 + lam2) <= 0, which does not cancel.
    Where u = lam1 xi1 + lam2 xi2 vanishes the axis is `fallback` (lam = 0 makes it irrelevant). */
-inline void sg_product(real3 xi1, real lam1, real3 xi2, real lam2, real3 fallback,
+INLINE void sg_product(real3 xi1, real lam1, real3 xi2, real lam2, real3 fallback,
                        real3 *axis, real *lam, real *log_a) {
     lam1 = pm_min(lam1, SG_LAMBDA_MAX);
     lam2 = pm_min(lam2, SG_LAMBDA_MAX);
@@ -77,7 +77,7 @@ inline void sg_product(real3 xi1, real lam1, real3 xi2, real lam2, real3 fallbac
 
 /* Integral of G1 G2 over the sphere, exactly: exp(log_a) * 4 pi E(-2 lam_m) (§1.5), both factors
    from the stable product, so it neither overflows nor cancels. */
-inline real sg_product_integral(real3 xi1, real lam1, real3 xi2, real lam2) {
+INLINE real sg_product_integral(real3 xi1, real lam1, real3 xi2, real lam2) {
     real3 axis;
     real lam, log_a;
     sg_product(xi1, lam1, xi2, lam2, xi1, &axis, &lam, &log_a);
@@ -87,7 +87,7 @@ inline real sg_product_integral(real3 xi1, real lam1, real3 xi2, real lam2) {
 /* Iwasaki et al. 2012 approximation for sharp lobes (§1.5):
    2 pi G(xi1; xi2, lam1 lam2 / (lam1 + lam2)) / (lam1 + lam2), capped at 4 pi, the largest
    value the true integral takes (G1 G2 <= 1), so wide lobes (lam -> 0) stay finite. */
-inline real sg_product_integral_approx(real3 xi1, real lam1, real3 xi2, real lam2) {
+INLINE real sg_product_integral_approx(real3 xi1, real lam1, real3 xi2, real lam2) {
     lam1 = pm_min(lam1, SG_LAMBDA_MAX);
     lam2 = pm_min(lam2, SG_LAMBDA_MAX);
     real s = pm_max(lam1 + lam2, FLT_MIN);
@@ -95,7 +95,7 @@ inline real sg_product_integral_approx(real3 xi1, real lam1, real3 xi2, real lam
 }
 
 /* Interpolation factor s(z, lam) of the hemispherical integral (Tokuyoshi 2022; §1.6). */
-inline real sg_hemi_factor(real z, real lam) {
+INLINE real sg_hemi_factor(real z, real lam) {
     const float A = 0.6517328826907056f, B = 1.3418280033141288f, C = 7.2216687798956709f;
     /* lam sqrt((lam/2 + A) / ((lam + B) lam + C)) with lam taken into the root, the quotient
        (<= ~1/2) first: nothing overflows up to FLT_MAX, and lam = 0 gives sqrt(0 (A / inf)) = 0 */
@@ -106,13 +106,13 @@ inline real sg_hemi_factor(real z, real lam) {
 
 /* Integral of G over the hemisphere around n, z = n.xi (§1.6):
    2 pi [e^-lam + (1 - e^-lam) s] E(-lam). */
-inline real sg_hemisphere_integral(real z, real lam) {
+INLINE real sg_hemisphere_integral(real z, real lam) {
     real e = pm_exp(-lam);
     return 2.0f * M_PI_F * (e - pm_expm1_from(-lam, e) * sg_hemi_factor(z, lam)) * sg_expm1_over_x_from(-lam, e);
 }
 
 /* Fraction of a vMF lobe above the horizon (Tokuyoshi et al. 2024, §1.6). */
-inline real vmf_hemisphere_fraction(real z, real lam) {
+INLINE real vmf_hemisphere_fraction(real z, real lam) {
     real e = pm_exp(-lam);
     return (e - pm_expm1_from(-lam, e) * sg_hemi_factor(z, lam)) / (1.0f + e);
 }
@@ -120,7 +120,7 @@ inline real vmf_hemisphere_fraction(real z, real lam) {
 /* U(lam) = (1/2pi) int G cos over the hemisphere with the axis at the pole, and L(lam), the same
    with the axis at the antipode (§5.3c), from e = e^-lam, E = E(-lam) and il = 1/lam (read only
    above SG_TAYLOR_SWITCH), which the caller shares. */
-inline void sg_cosine_bounds(real lam, real e, real E, real il, real *up, real *lo) {
+INLINE void sg_cosine_bounds(real lam, real e, real E, real il, real *up, real *lo) {
     real l = lam;
     real tu = 0.5f + l * (-1.0f / 6.0f + l * (1.0f / 24.0f + l * (-1.0f / 120.0f + l * (1.0f / 720.0f
               + l * (-1.0f / 5040.0f + l * (1.0f / 40320.0f + l * (-1.0f / 362880.0f)))))));
@@ -138,7 +138,7 @@ inline void sg_cosine_bounds(real lam, real e, real E, real il, real *up, real *
 typedef struct { real t, g, erfc_t, inv_t, up, lo; } sg_psi;
 
 /* From el = e^-lam and El = E(-lam), which a caller may share (sg_integral_from). */
-inline sg_psi sg_psi_from(real lam, real el, real El) {
+INLINE sg_psi sg_psi_from(real lam, real el, real El) {
     const float A = 2.7360831611272558f, B = 17.021297781741875f, C = 4.0100826728510421f,
                 D = 15.219156263147211f, E = 76.087896272360737f;
     sg_psi p;
@@ -154,12 +154,12 @@ inline sg_psi sg_psi_from(real lam, real el, real El) {
     return p;
 }
 
-inline sg_psi sg_psi_of(real lam) {
+INLINE sg_psi sg_psi_of(real lam) {
     real e = pm_exp(-lam);
     return sg_psi_from(lam, e, sg_expm1_over_x_from(-lam, e));
 }
 
-inline real sg_psi_at(sg_psi p, real z) {
+INLINE real sg_psi_at(sg_psi p, real z) {
     z = pm_clamp(z, -1.0f, 1.0f);
     /* one Gaussian gz = e^{-t^2 z^2}, shared by erfc(-t z) and the term gz (e^a - 1), a = t^2 (z^2 - 1)
        <= 0, which is g - gz where |a| >= ln 2 (e^a <= 1/2: no cancellation) and gz expm1(a) inside */
@@ -170,21 +170,21 @@ inline real sg_psi_at(sg_psi p, real z) {
     return 2.0f * (p.lo + (p.up - p.lo) * f);
 }
 
-inline real sg_clamped_cosine_accurate(real z, real lam) {
+INLINE real sg_clamped_cosine_accurate(real z, real lam) {
     return sg_psi_at(sg_psi_of(lam), z);
 }
 
 /* Cheap Psi: max(cos, 0) ~ G(w; n, 2) and the Iwasaki product-integral approximation (§5.3a):
    2 G(xi; n, 2 lam/(2 + lam)) / (2 + lam). Leaks below the horizon. The product sharpness is
    written 2 / (1 + 2/lam) so that no lam up to FLT_MAX overflows it (lam = 0: 2/inf = 0). */
-inline real sg_clamped_cosine_cheap(real z, real lam) {
+INLINE real sg_clamped_cosine_cheap(real z, real lam) {
     real l2 = 2.0f / (1.0f + 2.0f / lam);
     return 2.0f * pm_exp(l2 * (pm_clamp(z, -1.0f, 1.0f) - 1.0f)) / (2.0f + lam);
 }
 
 /* Banerjee et al. 2005: lam ~ r (3 - r^2) / (1 - r^2) from a mean-vector length r (§1.7).
    r is clamped to [0, 1] (rounding can exceed 1), 1 - r^2 is (1 - r)(1 + r), lam <= 2^41. */
-inline real vmf_axis_length_to_sharpness(real r) {
+INLINE real vmf_axis_length_to_sharpness(real r) {
     r = pm_clamp(r, 0.0f, 1.0f);
     real lam = r * (3.0f - r * r) / pm_max((1.0f - r) * (1.0f + r), FLT_MIN);
     return pm_min(lam, SG_LAMBDA_MAX);
@@ -197,7 +197,7 @@ inline real vmf_axis_length_to_sharpness(real r) {
    r = 1 - e, by Newton on h(e) = lam e (2 - e) - (2 - 3e^2 + e^3) from e = 1/lam - 1/(2 lam^2),
    which keeps 1 - r (hence lam on the way back) at full precision where r -> 1. 1 above 2^25. */
 #define SG_BANERJEE_SPLIT 8.0f
-inline real vmf_sharpness_to_axis_length(real lam) {
+INLINE real vmf_sharpness_to_axis_length(real lam) {
     real r = lam * (lam + 1.0f) / ((lam + 2.0f) * lam + 3.0f);
     for (int k = 0; k < 3; ++k) {
         real g = r * (r * r - 3.0f) + lam * ((1.0f - r) * (1.0f + r));
@@ -228,7 +228,7 @@ inline real vmf_sharpness_to_axis_length(real lam) {
    (<= 1.4), still 0 behind the horizon. */
 typedef struct { sg_psi psi; real ratio, lam_v; } sg_emission;
 
-inline sg_emission sg_emission_of(real lam_v) {
+INLINE sg_emission sg_emission_of(real lam_v) {
     sg_emission e;
     lam_v = pm_min(lam_v, SG_LAMBERT_SHARPNESS);
     real rn = pm_min(vmf_sharpness_to_axis_length(lam_v) * (1.0f / SG_LAMBERT_AXIS_LENGTH), 1.0f);
@@ -239,7 +239,7 @@ inline sg_emission sg_emission_of(real lam_v) {
     return e;
 }
 
-inline real sg_emission_at(sg_emission e, real z) {
+INLINE real sg_emission_at(sg_emission e, real z) {
     return e.ratio * sg_psi_at(e.psi, z) * pm_exp(e.lam_v * (1.0f - z));   /* e^(2 lam_v) <= 98 */
 }
 
@@ -253,7 +253,7 @@ inline real sg_emission_at(sg_emission e, real z) {
 typedef struct { real3 xi_p; real lam_p; real scale; } sg_position;
 typedef struct { real3 axis; real lam; real amp; } sg_light;
 
-inline sg_position sg_position_of(float3 mu, float var, real3 x) {
+INLINE sg_position sg_position_of(float3 mu, float var, real3 x) {
     real3 dv = r3_sub(r3s(mu), x);
     real d2 = r3_dot(dv, dv);
     real v = pm_max(pm_max((real)var, d2 * SG_INV_LAMBDA_MAX), SG_VARIANCE_MIN);
@@ -265,7 +265,7 @@ inline sg_position sg_position_of(float3 mu, float var, real3 x) {
     return p;
 }
 
-inline sg_light sg_incoming_lobe(sg_position p, float3 xi_v, float lam_v, real3 fallback) {
+INLINE sg_light sg_incoming_lobe(sg_position p, float3 xi_v, float lam_v, real3 fallback) {
     sg_light s;
     real log_a;
     /* product of G(w; -xi_v, lam_v) (the lobe seen from x) and G(w; xi_p, lam_p) */
@@ -287,7 +287,7 @@ typedef struct {
 } sg_frame;
 
 /* Any unit tangent of n (Duff et al. 2017), for views along the normal. */
-inline real3 sg_tangent(real3 n) {
+INLINE real3 sg_tangent(real3 n) {
     real s = copysign((real)1.0f, n.z);
     real a = -1.0f / (s + n.z);
     real b = n.x * n.y * a;
@@ -298,7 +298,7 @@ inline real3 sg_tangent(real3 n) {
    would make 1/(2 wz^2) overflow (§7 #11). */
 #define SG_WZ_MIN 1e-6f
 
-inline sg_frame sg_make_frame(real3 n, real3 v) {
+INLINE sg_frame sg_make_frame(real3 n, real3 v) {
     sg_frame f;
     f.n = n;
     f.wz = pm_max(r3_dot(n, v), SG_WZ_MIN);
@@ -317,7 +317,7 @@ inline sg_frame sg_make_frame(real3 n, real3 v) {
 
 /* The frame plus the per-pixel constants of sg_glossy_ndf and sg_glossy_asg (§5.4b, §5.4c). Each
    glossy method reads its own fields; the compiler drops the others. */
-inline sg_frame sg_make_receiver(real3 n, real3 v, real alpha, rmask separable) {
+INLINE sg_frame sg_make_receiver(real3 n, real3 v, real alpha, rmask separable) {
     sg_frame f = sg_make_frame(n, v);
     f.separable = separable;
     f.a2 = alpha * alpha;
@@ -341,7 +341,7 @@ inline sg_frame sg_make_receiver(real3 n, real3 v, real alpha, rmask separable) 
    s1 = at2 + 1/(2 lam), s2 = at2 + 1/(2 lam wz^2), and the filtered slope roughness is
    A_j = s_j/(1 + s_j), computed as 1/(1 + 1/s_j) so lam = 0 (s = inf) gives 1 (§5.4c steps 1-5).
    `integral` is sg_integral(lam) (or sg_integral_from, when the caller has e^-lam and E(-lam)). */
-inline real sg_glossy_ndf(sg_frame f, real3 xi, real lam, real integral) {
+INLINE real sg_glossy_ndf(sg_frame f, real3 xi, real lam, real integral) {
     real inv_s1 = 2.0f * lam / (2.0f * f.at2 * lam + 1.0f);
     real l2 = lam * f.wz * f.wz;
     real inv_s2 = 2.0f * l2 / (2.0f * f.at2 * l2 + 1.0f);
@@ -370,7 +370,7 @@ inline real sg_glossy_ndf(sg_frame f, real3 xi, real lam, real integral) {
    as an ASG around the mirror direction, times the SG, with the ASG x SG product integral of
    §1.8 and k(w*) for the Smith form of the receiver (the ASG's per-pixel constants: sg_make_receiver).
    Returns the integral over e^lexp, with lexp <= 0 in *lexp. */
-inline real sg_glossy_asg(sg_frame f, real3 xi, real lam, real *lexp) {
+INLINE real sg_glossy_asg(sg_frame f, real3 xi, real lam, real *lexp) {
     real a2 = f.asg_a2, lx = f.lx, ly = f.ly;
     real3 zz = f.r, xx = f.e2, yy = f.yy;
     real nu = 0.5f * lam;

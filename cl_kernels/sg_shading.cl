@@ -26,7 +26,7 @@
 /* One lobe's contribution per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3),
    glossy += amp L_s/C_in (x k_s later, §5.4). `pos`: the VSGL's positional part, shared by its
    two lobes; `scale` multiplies the lobe's radiance. */
-inline void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_frame f, real3 *sum_d, real3 *sum_s) {
+INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_frame f, real3 *sum_d, real3 *sum_s) {
     sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
     L.amp *= scale;
     /* e^-lam and E(-lam) of the lobe, shared by Psi's bounds and the glossy sg_integral (§1.2) */
@@ -53,7 +53,7 @@ inline void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_fr
 }
 
 /* One VSGL's sg_emission, written by sg_emission_prepare. */
-inline sg_emission load_emission(__global const float4 *p) {
+INLINE sg_emission load_emission(__global const float4 *p) {
     float4 a = p[0], b = p[1];
     sg_emission e;
     e.psi.t = a.x; e.psi.erfc_t = a.y; e.psi.inv_t = a.z; e.psi.up = a.w;

@@ -16,42 +16,42 @@
 
 typedef struct { float4 m[MOMENT_STRIDE]; } moments;
 
-inline moments load_moments(__global const float4 *pyr, int index) {
+INLINE moments load_moments(__global const float4 *pyr, int index) {
     moments r;
     for (int k = 0; k < MOMENT_STRIDE; ++k) r.m[k] = pyr[MOMENT_STRIDE * index + k];
     return r;
 }
 
-inline moments mix_moments(moments a, moments b, float sa, float sb) {
+INLINE moments mix_moments(moments a, moments b, float sa, float sb) {
     for (int k = 0; k < MOMENT_STRIDE; ++k) a.m[k] = a.m[k] * sa + b.m[k] * sb;
     return a;
 }
 
 /* One lobe kind's block of a record, as (P, Q) (D, 0) (Y, 0); zeros if compiled out. */
-inline float4 lobe_slot(moments r, int lobe, int k) {
+INLINE float4 lobe_slot(moments r, int lobe, int k) {
     if (!lobe_present(lobe)) return (float4)(0.0f);
     return r.m[lobe_base(lobe) + k];
 }
 
-inline float lobe_weight(moments r, int lobe) {
+INLINE float lobe_weight(moments r, int lobe) {
     float4 p = lobe_slot(r, lobe, 0);
     return p.x + p.y + p.z;
 }
 
-inline float moment_weight(moments r, int parts) {
+INLINE float moment_weight(moments r, int parts) {
     return ((parts & PART_DIFFUSE) ? lobe_weight(r, LOBE_DIFFUSE) : 0.0f) +
            ((parts & PART_SPECULAR) ? lobe_weight(r, LOBE_SPECULAR) : 0.0f);
 }
 
 /* The same for a record in global memory (the pyramid descent reads only weights). */
-inline float texel_weight(__global const float4 *rec, int parts) {
+INLINE float texel_weight(__global const float4 *rec, int parts) {
     return ((parts & PART_DIFFUSE) ? record_weight(rec, LOBE_DIFFUSE) : 0.0f) +
            ((parts & PART_SPECULAR) ? record_weight(rec, LOBE_SPECULAR) : 0.0f);
 }
 
 /* One lobe from its summed direction moment (§3.3): axis, Banerjee sharpness, and the peak
    intensity c = P / int G so the lobe carries its flux P. A lobe with no weight is switched off. */
-inline void write_lobe(float3 dir_moment, float3 flux, float scale, __global float4 *out) {
+INLINE void write_lobe(float3 dir_moment, float3 flux, float scale, __global float4 *out) {
     float w = flux.x + flux.y + flux.z;
     /* |D| <= w for real moments; a switched-off lobe (w = 0) must not divide its D by FLT_MIN */
     float3 v = w > 0.0f ? dir_moment / w : (float3)(0.0f);
@@ -66,7 +66,7 @@ inline void write_lobe(float3 dir_moment, float3 flux, float scale, __global flo
 /* A VSGL from (filtered) moment sums (§3.3): mean and per-axis variance (trace / 2) of the
    position Gaussian from the weights of the lobes in `parts`, positions relative to `origin`
    (§3.5). `scale` multiplies the flux (1 for mip and two-VSGL, the FIS estimator otherwise). */
-inline void write_vsgl(moments r, float3 origin, float scale, int parts, __global float4 *out) {
+INLINE void write_vsgl(moments r, float3 origin, float scale, int parts, __global float4 *out) {
     float w = 0.0f, q = 0.0f;
     float3 y = (float3)(0.0f);
     for (int lobe = LOBE_DIFFUSE; lobe <= LOBE_SPECULAR; ++lobe) {
@@ -111,7 +111,7 @@ __kernel void generate_two(int face_stride, int off_top, __global const int *lig
 }
 
 /* Van der Corput radical inverse in base 2: the second Hammersley coordinate. */
-inline float radical_inverse(uint k) {
+INLINE float radical_inverse(uint k) {
     k = (k << 16) | (k >> 16);
     k = ((k & 0x00ff00ffu) << 8) | ((k & 0xff00ff00u) >> 8);
     k = ((k & 0x0f0f0f0fu) << 4) | ((k & 0xf0f0f0f0u) >> 4);
@@ -122,7 +122,7 @@ inline float radical_inverse(uint k) {
 
 /* Choose between weights a and b with u in [0, 1), rescaling u to [0, 1) inside the choice
    (hierarchical sample warping keeps the pattern stratified). Returns 1 for b. */
-inline int warp_choice(float a, float b, float *u) {
+INLINE int warp_choice(float a, float b, float *u) {
     float s = a + b;
     float x = *u * s;
     int pick_b = !(x < a) && b > 0.0f;
