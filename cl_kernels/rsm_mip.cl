@@ -33,10 +33,13 @@ inline real lane_length(real3 a) {
 #if VW == 1
     return length((float3)(a.x, a.y, a.z));
 #else
-    real l2 = lane_dot(a, a);
-    real3 s = r3_mul(a, 0x1.0p+86f), b = r3_mul(a, 0x1.0p-65f);
-    real big = pm_select(sqrt(l2), sqrt(lane_dot(b, b)) * 0x1.0p+65f, l2 == INFINITY);
-    return pm_select(big, sqrt(lane_dot(s, s)) * 0x1.0p-86f, l2 < FLT_MIN);
+    real l2 = lane_dot(a, a), l = sqrt(l2);
+    if (RANY(l2 < FLT_MIN || l2 == INFINITY)) {   /* rare: the 2^-65 square is denormal, ~2x slower */
+        real3 s = r3_mul(a, 0x1.0p+86f), b = r3_mul(a, 0x1.0p-65f);
+        real big = pm_select(l, sqrt(lane_dot(b, b)) * 0x1.0p+65f, l2 == INFINITY);
+        l = pm_select(big, sqrt(lane_dot(s, s)) * 0x1.0p-86f, l2 < FLT_MIN);
+    }
+    return l;
 #endif
 }
 
