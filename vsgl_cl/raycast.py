@@ -81,6 +81,9 @@ class Tracer:
         self._pool = ThreadPoolExecutor(THREADS) if THREADS > 1 else None
         self.rays_traced = 0
         self._tiled = np.empty(0)   # self.origin repeated, for _relative32
+        # Per-triangle tables, built on first use: _surface_table (float64), _table32 (float32),
+        # _material_table, and _material_arrays' (scene.materials, arrays) pair.
+        self._table = self._tab32 = self._mat32 = self._materials = None
 
     # Offset of shadow-ray origins and ends: embreex has no tnear. Relative to the scene size, plus
     # a few float32 ulps of the (frame-relative) coordinates Embree works in.
@@ -196,7 +199,7 @@ class Tracer:
     def _material_arrays(self, scene):
         """scene.material_arrays() with a zero row appended, which material index -1 (a miss)
         takes; rebuilt only when scene.materials (a tuple) is another object."""
-        c = getattr(self, "_materials", None)
+        c = self._materials
         if c is None or c[0] is not scene.materials:
             m = {k: np.concatenate([a, np.zeros_like(a[:1])]) for k, a in scene.material_arrays().items()}
             c = self._materials = (scene.materials, m)
@@ -243,7 +246,7 @@ class Tracer:
 
     def _material_table(self):
         """scene.tri_material as int32 with -1 appended (the material of a miss, prim -1)."""
-        tab = getattr(self, "_mat32", None)
+        tab = self._mat32
         if tab is None:
             tab = self._mat32 = np.append(np.asarray(self.scene.tri_material, np.int32), np.int32(-1))
         return tab
@@ -254,7 +257,7 @@ class Tracer:
         every triangle's three corner normals are equal (flat-shaded scenes, e.g. cornell_glossy),
         (15, T) v0 - origin | e1 | e2 | ng | the unit shading normal flipped to ng's side, which
         gathers 6 planes fewer and skips the per-ray normalisation (~0.05 ms a 64 x 64 call)."""
-        tab = getattr(self, "_tab32", None)
+        tab = self._tab32
         if tab is None:
             f = self._surface_table()
             v0 = f[0:3] - self.origin[:, None]
@@ -271,7 +274,7 @@ class Tracer:
     def _surface_table(self):
         """(21, T) float64 planes per triangle: corner v0, edges e1 = v1 - v0 and e2 = v2 - v0,
         the unit geometric normal e1 x e2 / |e1 x e2| and the three corner normals; built on first use."""
-        tab = getattr(self, "_table", None)
+        tab = self._table
         if tab is None:
             tri = np.asarray(self.triangles, np.float64)
             e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
