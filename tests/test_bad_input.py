@@ -60,6 +60,7 @@ def test_at_least_thirty_refusals():
 def test_renderer_options_are_validated():
     for opts, name in [({"rsm_resolution": 3}, "rsm_resolution"), ({"vsgl_count": 0}, "vsgl_count"),
                        ({"vsgl_sampling": "x"}, "vsgl_sampling"), ({"fast_math": 1}, "fast_math"),
+                       ({"flush_subnormals": "yes"}, "flush_subnormals"),
                        ({"no_such_option": 1}, "no_such_option"), ({"vpl_count": -5}, "vpl_count"),
                        ({"reference_strategy": "bdpt"}, "reference_strategy"),
                        ({"reference_light_paths": 0}, "reference_light_paths")]:

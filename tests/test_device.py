@@ -108,3 +108,25 @@ def test_vsgl_render_at_320_squared():
     with vsgl_cl.Renderer(d, rsm_resolution=8) as r:
         f = r.render("vsgl", vsgl_count=16)
     assert f.image.shape == (320, 320, 3) and np.isfinite(f.image).all() and f.image.mean() > 0
+
+
+@pytest.mark.parametrize("flush", [False, True])
+def test_flush_subnormals_reaches_the_compiler(flush):
+    """flush_subnormals builds with -cl-denorms-are-zero, and the device honours it: 1e-30 x 1e-10
+    (a subnormal 1e-40) is kept by default and flushed to 0 when asked."""
+    rt = Runtime(flush_subnormals=flush)
+    assert ("-cl-denorms-are-zero" in rt.build_options({"VW": 1})) == flush
+    prog = cl.Program(rt.context, "__kernel void k(__global float *a) { a[2] = a[0] * a[1]; }").build(
+        options=rt.build_options({"VW": 1}))
+    a = np.array([1e-30, 1e-10, 1.0], np.float32)
+    buf = cl.Buffer(rt.context, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a)
+    prog.k(rt.queue, (1,), None, buf)
+    cl.enqueue_copy(rt.queue, a, buf)
+    assert (a[2] == 0.0) == flush and (flush or 0 < a[2] < np.finfo(np.float32).tiny)
+
+
+def test_flush_subnormals_env_and_default(monkeypatch):
+    monkeypatch.delenv("VSGL_FLUSH_SUBNORMALS", raising=False)
+    assert not Runtime().flush_subnormals   # off by default: the stability suite holds gradual underflow
+    monkeypatch.setenv("VSGL_FLUSH_SUBNORMALS", "1")
+    assert Runtime().flush_subnormals and not Runtime(flush_subnormals=False).flush_subnormals

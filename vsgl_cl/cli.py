@@ -14,7 +14,8 @@ from .scene import (DIFFUSE_EMISSIONS, DIFFUSE_METHODS, GLOSSY_METHODS, REFERENC
 _FLAGS = {"rsm_resolution": "--rsm", "vsgl_count": "--vsgls", "vsgl_sampling": "--sampling",
           "diffuse_method": "--diffuse", "glossy_method": "--glossy", "diffuse_emission": "--emission",
           "reference_spp": "--spp", "reference_strategy": "--reference-strategy",
-          "seed": "--seed", "fast_math": "--fast-math", "effects": "--effects"}
+          "seed": "--seed", "fast_math": "--fast-math", "flush_subnormals": "--flush-subnormals",
+          "effects": "--effects"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "the camera strategy alone, or light tracing for near-mirror lobes with the camera strategy")
     r.add_argument("--seed", type=int, default=None, help="random seed")
     r.add_argument("--fast-math", action="store_true", default=None, help="build with -cl-fast-relaxed-math")
+    r.add_argument("--flush-subnormals", action="store_true", default=None,
+                   help="build with -cl-denorms-are-zero: ~1.2x faster shading on x86 CPUs, values below "
+                        "FLT_MIN flushed to zero (no gradual underflow)")
     r.add_argument("--effects", choices=("auto", "all"), default=None, help="specialise kernels to the scene (auto) or not")
     r.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     sub.add_parser("devices", help="list OpenCL devices", description="List OpenCL devices and their specs.")
@@ -118,7 +122,7 @@ def _render(a) -> int:
             "diffuse_method": a.diffuse, "glossy_method": a.glossy, "diffuse_emission": a.emission,
             "reference_spp": a.spp,
             "reference_strategy": a.reference_strategy,
-            "seed": a.seed, "fast_math": a.fast_math, "effects": a.effects}
+            "seed": a.seed, "fast_math": a.fast_math, "flush_subnormals": a.flush_subnormals, "effects": a.effects}
     opts = {k: v for k, v in opts.items() if v is not None}
     for k, v in opts.items():   # check here, before a device is opened, and name the flag
         try:

@@ -126,7 +126,7 @@ class Runtime:
     """A context, a profiling queue and a cache of built programs for one device."""
 
     def __init__(self, device=None, fast_math: bool = False, vector_width: int | None = None,
-                 plain_math: int | None = None):
+                 plain_math: int | None = None, flush_subnormals: bool | None = None):
         if device is None or isinstance(device, str):
             device = choose_device(device)
         self.device = device
@@ -152,6 +152,17 @@ class Runtime:
         if plain_math not in range(8):
             raise ValueError(f"plain_math: must be a bit mask 0..7 (cl_kernels/pmath.h), got {plain_math}")
         self.plain_math = plain_math
+        # Opt-in flushing of subnormals to zero (-cl-denorms-are-zero; option flush_subnormals, env
+        # VSGL_FLUSH_SUBNORMALS=1). On x86 one subnormal lane sends a whole AVX-512 instruction
+        # through a microcode assist, and ordinary scenes make them (a Gaussian near FLT_MIN times
+        # a polynomial, in sg_psi_at and erfc): measured on the 2-core AVX-512 machine,
+        # cornell_glossy 64^2 with 256 VSGLs, 21 interleaved runs, sg_shading is 1.20x faster on
+        # PoCL 3.1 and 1.22x on 3.0-rc2 with a bit-identical image. Off by default: it gives up
+        # gradual underflow, so results within a few thousand FLT_MIN of 0 lose their relative
+        # precision (the stability suite holds the kernels to it; 29 of its cases fail flushed).
+        if flush_subnormals is None and os.environ.get("VSGL_FLUSH_SUBNORMALS"):
+            flush_subnormals = os.environ["VSGL_FLUSH_SUBNORMALS"].strip() not in ("0", "false", "no")
+        self.flush_subnormals = bool(flush_subnormals)
         try:
             self.context = cl.Context([device])
             self.queue = cl.CommandQueue(self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
@@ -180,10 +191,7 @@ class Runtime:
         kdir = kernel_dir()
         with open(os.path.join(kdir, f"{name}.cl"), "r", encoding="utf-8") as fh:
             src = fh.read()
-        opts = ["-cl-std=CL1.2", f"-I{kdir}"]
-        opts += [f"-D{k}={v}" for k, v in sorted(defines.items())]
-        if self.fast_math:
-            opts.append("-cl-fast-relaxed-math")
+        opts = self.build_options(defines)
         prog = cl.Program(self.context, src)
         try:
             prog.build(options=opts)   # kernels are warning-free; a CompilerWarning is a bug to fix
@@ -193,6 +201,15 @@ class Runtime:
                               build_log=log) from None
         self._programs[key] = prog
         return prog
+
+    def build_options(self, defines: dict) -> list[str]:
+        """clBuildProgram options for cl_kernels/ with these (complete) defines."""
+        opts = ["-cl-std=CL1.2", f"-I{kernel_dir()}"] + [f"-D{k}={v}" for k, v in sorted(defines.items())]
+        if self.flush_subnormals:
+            opts.append("-cl-denorms-are-zero")
+        if self.fast_math:
+            opts.append("-cl-fast-relaxed-math")
+        return opts
 
     def kernel(self, program: str, name: str, defines: dict | None = None):
         """A kernel object of a built program, retrieved once and reused."""

@@ -578,6 +578,7 @@ def environment(rt) -> dict:
     d = describe(rt.device)
     m = re.search(r"PoCL [\w.\-]+", d["platform_version"])
     return {"device": d, "pocl": m.group(0) if m else None, "vector_width": rt.vw, "plain_math": rt.plain_math,
+            "flush_subnormals": rt.flush_subnormals,
             "date": datetime.datetime.now().isoformat(timespec="seconds"), "python": platform.python_version(),
             "numpy": np.__version__, "machine": platform.machine(), "cpus": os.cpu_count(),
             "load_average": os.getloadavg() if hasattr(os, "getloadavg") else None}
@@ -1245,7 +1246,8 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
 # ============================================================================== what-if builds
 def whatif_kernel(rt, defines: dict, program: str = "sg_shading", kernel: str = "sg_shade", options=()):
     """cl_kernels/<program>.cl built with `defines` over the runtime's (VSGL_PLAIN_MATH among
-    them) and extra build `options` (e.g. -cl-fast-relaxed-math), outside the runtime's cache."""
+    them), the runtime's build options (flush_subnormals) and extra build `options` (e.g.
+    -cl-fast-relaxed-math), outside the runtime's cache."""
     import pyopencl as cl
 
     from .device import kernel_dir
@@ -1253,8 +1255,7 @@ def whatif_kernel(rt, defines: dict, program: str = "sg_shading", kernel: str = 
     kdir = kernel_dir()
     with open(os.path.join(kdir, f"{program}.cl"), encoding="utf-8") as fh:
         src = fh.read()
-    d = {**rt.base_defines, **defines}
-    opts = ["-cl-std=CL1.2", f"-I{kdir}"] + [f"-D{k}={v}" for k, v in sorted(d.items())]
+    opts = rt.build_options({**rt.base_defines, **defines})
     prog = cl.Program(rt.context, src)
     prog.build(options=opts + list(options))   # warning-free like the pipeline's builds
     return cl.Kernel(prog, kernel)
@@ -1313,7 +1314,11 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
     builtin = {**pipe.defines, "VSGL_PLAIN_MATH": 0}
     shade = {"builtin": whatif_kernel(rt, builtin)}
     shade.update({name: whatif_kernel(rt, {**pipe.defines, "VSGL_PLAIN_MATH": m}) for name, m in WHATIF.items()})
-    shade["fast_math"] = whatif_kernel(rt, pipe.defines, options=("-cl-fast-relaxed-math",))
+    # build options beside the pipeline's: relaxed math, and subnormals flushed (option flush_subnormals)
+    extra = {"fast_math": "-cl-fast-relaxed-math", "flush_subnormals": "-cl-denorms-are-zero"}
+    if rt.flush_subnormals:
+        del extra["flush_subnormals"]   # the pipeline's own build
+    shade.update({name: whatif_kernel(rt, pipe.defines, options=(o,)) for name, o in extra.items()})
     vk = {"vpl_builtin": whatif_kernel(rt, {**vdef, "VSGL_PLAIN_MATH": 0}, "vpl_gather", "vpl_gather"),
           "vpl_pipeline": whatif_kernel(rt, vdef, "vpl_gather", "vpl_gather")}
     fns = {name: shading(k, name) for name, k in shade.items()}
@@ -1325,8 +1330,8 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
         if name == "builtin":
             continue
         mask = WHATIF.get(name, rt.plain_math)
-        res[name] = {"plain_math": mask, "options": "-cl-fast-relaxed-math" if name == "fast_math" else "",
-                     "pipeline": name != "fast_math" and mask == rt.plain_math,
+        res[name] = {"plain_math": mask, "options": extra.get(name, ""),
+                     "pipeline": name not in extra and mask == rt.plain_math,
                      "ms": t[name] * 1e3, "speedup": t["builtin"] / t[name], **_diff(outs[name], outs["builtin"])}
     vpl = {"plain_math": rt.plain_math, "ms": t["vpl_pipeline"] * 1e3, "builtin_ms": t["vpl_builtin"] * 1e3,
            "speedup": t["vpl_builtin"] / t["vpl_pipeline"], **_diff(outs["vpl_pipeline"], outs["vpl_builtin"])}
@@ -1552,7 +1557,8 @@ def table(res: dict) -> str:
     L = [f"# vsgl-cl bench kernels{' (--quick)' if res['quick'] else ''}", "",
          f"Device: {d['name']} ({d['type']}, {d['compute_units']} compute units, {d['max_clock_mhz']} MHz)",
          f"Platform: {d['platform_version']} | driver {d['driver_version']}",
-         f"PoCL: {env['pocl'] or 'not PoCL'} | VW = {env['vector_width']} | {env['date']} | load average "
+         f"PoCL: {env['pocl'] or 'not PoCL'} | VW = {env['vector_width']} | "
+         f"subnormals {'flushed' if env.get('flush_subnormals') else 'kept'} | {env['date']} | load average "
          f"{', '.join(f'{x:.2f}' for x in env['load_average']) if env['load_average'] else 'n/a'}",
          f"Inputs: {res['scene']}, {res['pixels']} pixels ({res['npad']} computed), {res['vsgls']} VSGLs "
          f"(active lobes: {res['flops']['active_lobes']['diffuse']} diffuse, {res['flops']['active_lobes']['specular']} "
@@ -1624,7 +1630,7 @@ def table(res: dict) -> str:
               f"{w['builtin_ms']:.2f} ms; the pipeline builds VSGL_PLAIN_MATH={w['pipeline_plain_math']})", "",
           "| variant | VSGL_PLAIN_MATH | ms | speedup over built-ins | max rel diff |", "| --- | ---: | ---: | ---: | ---: |"]
     for k, v in w["variants"].items():
-        name = k + (" (-cl-fast-relaxed-math)" if v["options"] else "") + (" = the pipeline" if v["pipeline"] else "")
+        name = k + (f" ({v['options']})" if v["options"] else "") + (" = the pipeline" if v["pipeline"] else "")
         bad = f", {v['nonfinite_pixels']} non-finite pixels" if v["nonfinite_pixels"] else ""
         L.append(f"| {name} | {v['plain_math']} | {v['ms']:.2f} | {v['speedup']:.2f}x | {v['max_rel_diff']:.1e}{bad} |")
     vv = w["vpl_gather"]

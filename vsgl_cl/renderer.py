@@ -23,13 +23,14 @@ class Renderer:
     method, rsm_resolution, vsgl_count, vsgl_sampling, diffuse_method, glossy_method,
     diffuse_emission, vpl_count,
     vpl_footprint, reference_spp, reference_strategy, reference_light_paths, seed, fast_math,
-    effects. Invalid options raise ValueError naming the option."""
+    flush_subnormals, effects. Invalid options raise ValueError naming the option."""
 
     def __init__(self, scene, device=None, **options):
         self.scene: Scene = load_scene(scene)
         opts = validate_options(options, "", error=ValueError)
         self.options = {**DEFAULT_OPTIONS, **self.scene.render, **opts}
-        self.runtime = Runtime(device, fast_math=self.options["fast_math"])
+        self.runtime = Runtime(device, fast_math=self.options["fast_math"],
+                               flush_subnormals=self.options["flush_subnormals"])
         self.tracer = raycast.Tracer(self.scene)
         self.effects = analyze(self.scene, self.options["effects"])
         self._materials = self.runtime.buffer(direct.pack_materials(self.scene))

@@ -275,7 +275,7 @@ def validate_options(opts: Mapping[str, Any], path: str = "render", error=SceneE
                 v = _enum(v, p, REFERENCE_STRATEGIES)
             elif k == "seed":
                 v = _int(v, p, 0, 2 ** 32 - 1)
-            elif k in ("fast_math", "vpl_footprint"):
+            elif k in ("fast_math", "flush_subnormals", "vpl_footprint"):
                 v = _bool(v, p)
             elif k == "method":
                 v = _enum(v, p, METHODS)
@@ -312,6 +312,7 @@ DEFAULT_OPTIONS = {
     "reference_light_paths": None,   # light paths per sample; None: 2 per valid pixel
     "seed": 0,
     "fast_math": False,
+    "flush_subnormals": False,   # -cl-denorms-are-zero: faster on x86 CPUs, no gradual underflow
     "effects": "auto",
 }
 OPTION_NAMES = tuple(DEFAULT_OPTIONS)
