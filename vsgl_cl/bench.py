@@ -201,10 +201,10 @@ def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None
                         "stderr_rel": float(np.sqrt(np.mean(ref_frame.aovs["indirect_stderr"].astype(np.float64) ** 2)) / m)}
     renderers = {}
 
-    def renderer(rsm_res, fast):
-        key = (rsm_res, fast)
+    def renderer(rsm_res, fast=False, flush=False):
+        key = (rsm_res, fast, flush)
         if key not in renderers:
-            renderers[key] = Renderer(scene, rsm_resolution=rsm_res, fast_math=fast)
+            renderers[key] = Renderer(scene, rsm_resolution=rsm_res, fast_math=fast, flush_subnormals=flush)
         return renderers[key]
 
     configs = _config_rows(texels, quick)
@@ -212,11 +212,13 @@ def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None
         if n != rsm:
             configs.append((f"vsgl fis N=256 rsm={n}", "vsgl rsm", "vsgl", {"vsgl_count": 256, "_rsm": n}))
     configs.append(("vsgl fis N=256 fast_math", "vsgl fast_math", "vsgl", {"vsgl_count": 256, "_fast": True}))
+    configs.append(("vsgl fis N=256 flush_subnormals", "vsgl flush_subnormals", "vsgl",
+                    {"vsgl_count": 256, "_flush": True}))
     rows = []
     try:
         for label, family, method, opts in configs:
             opts = dict(opts)
-            rr = renderer(opts.pop("_rsm", rsm), opts.pop("_fast", False))
+            rr = renderer(opts.pop("_rsm", rsm), opts.pop("_fast", False), opts.pop("_flush", False))
             n_runs = 1 if method == "vpl_visibility" else runs
             t, f = timed(rr, method, runs=n_runs, warmup=0 if method == "vpl_visibility" else 1, **opts)
             img = f.aovs["indirect"].astype(np.float64)
@@ -235,7 +237,7 @@ def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None
         mark_pareto(rows)
         out["rows"] = rows
         if scene.animation is not None:
-            out["flicker"] = _flicker(scene, renderer(rsm, False), spp, frames or (3 if quick else 8), quick, log)
+            out["flicker"] = _flicker(scene, renderer(rsm), spp, frames or (3 if quick else 8), quick, log)
     finally:
         for rr in renderers.values():
             rr.close()

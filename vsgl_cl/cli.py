@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: bench/results/effects)")
     e.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     acc = bsub.add_parser("accuracy", help="accuracy versus time against the path-traced reference",
-                          description="Sweep VSGL count, sampling, RSM resolution, SG methods, fast_math and the "
+                          description="Sweep VSGL count, sampling, RSM resolution, SG methods, fast_math, flush_subnormals and the "
                                       "VPL baselines; time each and score it against the reference; with an "
                                       "animation block, also flicker. Writes OUT/SCENE.md, .json and .png.")
     acc.add_argument("scene", help="scene JSON file")
