@@ -19,11 +19,11 @@
 #define MOMENT_STRIDE (MOMENT_BLOCK * (HAVE_DIFFUSE_LOBES + HAVE_SPECULAR_LOBES))
 
 /* Is lobe kind `lobe` in the record?  Its first float4 within the record. */
-inline int lobe_present(int lobe) { return lobe == LOBE_DIFFUSE ? HAVE_DIFFUSE_LOBES : HAVE_SPECULAR_LOBES; }
-inline int lobe_base(int lobe) { return lobe == LOBE_DIFFUSE ? DIFFUSE_BASE : SPECULAR_BASE; }
+INLINE int lobe_present(int lobe) { return lobe == LOBE_DIFFUSE ? HAVE_DIFFUSE_LOBES : HAVE_SPECULAR_LOBES; }
+INLINE int lobe_base(int lobe) { return lobe == LOBE_DIFFUSE ? DIFFUSE_BASE : SPECULAR_BASE; }
 
 /* The lobe's weight w = P.r + P.g + P.b in a record in global memory (0 if compiled out). */
-inline float record_weight(__global const float4 *rec, int lobe) {
+INLINE float record_weight(__global const float4 *rec, int lobe) {
     if (!lobe_present(lobe)) return 0.0f;
     float4 p = rec[lobe_base(lobe)];
     return p.x + p.y + p.z;

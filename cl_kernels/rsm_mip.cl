@@ -18,7 +18,7 @@
 
 /* PoCL's float3 dot(): (x x' + y y') + z z', unfused. Lanes (VW > 1)
    compute it the same way, so their moments equal the VW = 1 build's bit for bit there. */
-inline real lane_dot(real3 a, real3 b) {
+INLINE real lane_dot(real3 a, real3 b) {
 #if VW == 1
     return dot((float3)(a.x, a.y, a.z), (float3)(b.x, b.y, b.z));
 #else
@@ -29,7 +29,7 @@ inline real lane_dot(real3 a, real3 b) {
 
 /* PoCL's float3 length() (libclc's): sqrt(dot) with the vector rescaled by 2^86 where dot < FLT_MIN
    and by 2^-65 where it overflows. */
-inline real lane_length(real3 a) {
+INLINE real lane_length(real3 a) {
 #if VW == 1
     return length((float3)(a.x, a.y, a.z));
 #else
@@ -45,7 +45,7 @@ inline real lane_length(real3 a) {
 
 /* Specular VPL lobe (§2.4): axis reflect(-w_i, m) about the dominant visible normal m
    (Dupuy & Benyoub 2023), sharpness (2/alpha^2 - 2) m_z / (4 |w_i.m|), both capped at 2^41. */
-inline void specular_lobe(real3 n, real3 wi, real alpha, real3 *axis, real *lam) {
+INLINE void specular_lobe(real3 n, real3 wi, real alpha, real3 *axis, real *lam) {
     real a2 = alpha * alpha;
     real wz = lane_dot(n, wi);
     real3 wxy = r3(wi.x - wz * n.x, wi.y - wz * n.y, wi.z - wz * n.z);
@@ -121,25 +121,25 @@ __kernel void rsm_moments(int texels_per_face, int face_stride, __global const f
 #define S MOMENT_STRIDE
 #define IN __global const float4 *restrict
 #define OUT __global float4 *restrict
-inline float4 mip1(IN p, int rp, OUT o1) {
+INLINE float4 mip1(IN p, int rp, OUT o1) {
     float4 s = (p[0] + p[S]) + (p[rp] + p[rp + S]);
     *o1 = s;
     return s;
 }
-inline float4 mip2(IN p, int rp, OUT o1, int r1, OUT o2) {
+INLINE float4 mip2(IN p, int rp, OUT o1, int r1, OUT o2) {
     float4 s = (mip1(p, rp, o1) + mip1(p + 2 * S, rp, o1 + S)) +
                (mip1(p + 2 * rp, rp, o1 + r1) + mip1(p + 2 * (rp + S), rp, o1 + r1 + S));
     *o2 = s;
     return s;
 }
-inline float4 mip3(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3) {
+INLINE float4 mip3(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3) {
     float4 s = (mip2(p, rp, o1, r1, o2) + mip2(p + 4 * S, rp, o1 + 2 * S, r1, o2 + S)) +
                (mip2(p + 4 * rp, rp, o1 + 2 * r1, r1, o2 + r2) +
                 mip2(p + 4 * (rp + S), rp, o1 + 2 * (r1 + S), r1, o2 + r2 + S));
     *o3 = s;
     return s;
 }
-inline float4 mip4(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3, int r3, OUT o4) {
+INLINE float4 mip4(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3, int r3, OUT o4) {
     float4 s = (mip3(p, rp, o1, r1, o2, r2, o3) + mip3(p + 8 * S, rp, o1 + 4 * S, r1, o2 + 2 * S, r2, o3 + S)) +
                (mip3(p + 8 * rp, rp, o1 + 4 * r1, r1, o2 + 2 * r2, r2, o3 + r3) +
                 mip3(p + 8 * (rp + S), rp, o1 + 4 * (r1 + S), r1, o2 + 2 * (r2 + S), r2, o3 + r3 + S));
