@@ -47,11 +47,13 @@ PLAIN real plain_clamp(real x, float lo, float hi) { return plain_clamp(x, (real
 #endif
 
 /* exp: Cody-Waite reduction x = n ln2 + r (n by the 1.5 * 2^23 rounding trick, no rint()), the
-   Cephes expf polynomial on |r| <= ln2/2, 2^n as two exponent-bit factors (n up to 128). */
+   Cephes expf polynomial on |r| <= ln2/2, 2^n as two exponent-bit factors (n up to 128).
+   plain_exp_neg: the same for x <= 0 (exact for any x up to 88), where n >= -126 fits one
+   exponent-bit factor and nothing overflows: bit-identical to plain_exp there (the power-of-two
+   product rounds once either way), about a quarter fewer operations. The kernels' Gaussians and
+   e^-lam call it. */
 #define PLAIN_EXP(T, I, ASI, ASR)                                                                   \
-    PLAIN T plain_exp(T x) {                                                                       \
-        T xc = plain_min(plain_max(x, -87.33654f), 88.72283f);                                     \
-        T t = xc * 1.44269504088896341f + 12582912.0f;                                             \
+    PLAIN T plain_exp_mantissa(T xc, T t) {   /* e^xc / 2^n, t = xc log2(e) + 1.5 * 2^23 */       \
         T n = t - 12582912.0f;                                                                     \
         T r = xc - n * 0.693359375f;                                                               \
         r = r - n * -2.12194440e-4f;                                                               \
@@ -61,12 +63,22 @@ PLAIN real plain_clamp(real x, float lo, float hi) { return plain_clamp(x, (real
         p = p * r + 4.1665795894e-2f;                                                              \
         p = p * r + 1.6666665459e-1f;                                                              \
         p = p * r + 5.0000001201e-1f;                                                              \
-        p = p * (r * r) + r + 1.0f;                                                                \
+        return p * (r * r) + r + 1.0f;                                                             \
+    }                                                                                              \
+    PLAIN T plain_exp(T x) {                                                                       \
+        T xc = plain_min(plain_max(x, -87.33654f), 88.72283f);                                     \
+        T t = xc * 1.44269504088896341f + 12582912.0f;                                             \
         I ni = ASI(t) - 0x4B400000;                                                                \
         I h = ni >> 1;                                                                             \
-        T y = p * ASR((h + 127) << 23) * ASR((ni - h + 127) << 23);                                \
+        T y = plain_exp_mantissa(xc, t) * ASR((h + 127) << 23) * ASR((ni - h + 127) << 23);        \
         y = plain_select(y, (T)(0.0f), x < -87.33654f);                                            \
         return plain_select(y, (T)(INFINITY), x > 88.72283f);                                      \
+    }                                                                                              \
+    PLAIN T plain_exp_neg(T x) {                                                                   \
+        T xc = plain_max(x, -87.33654f);                                                           \
+        T t = xc * 1.44269504088896341f + 12582912.0f;                                             \
+        T y = plain_exp_mantissa(xc, t) * ASR((ASI(t) - 0x4B400000 + 127) << 23);                  \
+        return plain_select(y, (T)(0.0f), x < -87.33654f);                                         \
     }
 PLAIN_EXP(float, int, as_int, as_float)
 #if VW > 1
@@ -124,7 +136,7 @@ PLAIN_EXPM1(real)
         T r = (t * q) * g;                                                                         \
         return plain_select(r, 2.0f - r, x < 0.0f);                                                \
     }                                                                                              \
-    PLAIN T plain_erfc(T x) { return plain_erfc_from(x, plain_exp(-(x * x))); }                    \
+    PLAIN T plain_erfc(T x) { return plain_erfc_from(x, plain_exp_neg(-(x * x))); }                    \
     PLAIN T plain_erf(T x) {                                                                       \
         T z = plain_select(x, -x, x < 0.0f);                                                       \
         T q = 1.0f;                                                                                \
@@ -164,8 +176,10 @@ PLAIN_ERF(real, any)
 #endif
 #if VSGL_PLAIN_MATH & PM_EXP
 #define pm_exp plain_exp
+#define pm_exp_neg plain_exp_neg
 #else
 #define pm_exp exp
+#define pm_exp_neg exp
 #endif
 #if VSGL_PLAIN_MATH & PM_SPECIAL
 #define pm_expm1 plain_expm1

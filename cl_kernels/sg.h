@@ -55,7 +55,7 @@ INLINE real sg_integral_from(real e, real E) {
    peak when lam is huge (§1.1, §7 #4). */
 INLINE real sg_eval(real3 w, real3 xi, real lam) {
     real3 d = r3_sub(w, xi);
-    return pm_exp(-0.5f * lam * r3_dot(d, d));
+    return pm_exp_neg(-0.5f * lam * r3_dot(d, d));
 }
 
 /* Product G1 G2 = exp(log_a) G(axis, lam) (§1.4) with the conjugate log-amplitude
@@ -81,7 +81,7 @@ INLINE real sg_product_integral(real3 xi1, real lam1, real3 xi2, real lam2) {
     real3 axis;
     real lam, log_a;
     sg_product(xi1, lam1, xi2, lam2, xi1, &axis, &lam, &log_a);
-    return pm_exp(log_a) * sg_integral(lam);
+    return pm_exp_neg(log_a) * sg_integral(lam);
 }
 
 /* Iwasaki et al. 2012 approximation for sharp lobes (§1.5):
@@ -107,13 +107,13 @@ INLINE real sg_hemi_factor(real z, real lam) {
 /* Integral of G over the hemisphere around n, z = n.xi (§1.6):
    2 pi [e^-lam + (1 - e^-lam) s] E(-lam). */
 INLINE real sg_hemisphere_integral(real z, real lam) {
-    real e = pm_exp(-lam);
+    real e = pm_exp_neg(-lam);
     return 2.0f * M_PI_F * (e - pm_expm1_from(-lam, e) * sg_hemi_factor(z, lam)) * sg_expm1_over_x_from(-lam, e);
 }
 
 /* Fraction of a vMF lobe above the horizon (Tokuyoshi et al. 2024, §1.6). */
 INLINE real vmf_hemisphere_fraction(real z, real lam) {
-    real e = pm_exp(-lam);
+    real e = pm_exp_neg(-lam);
     return (e - pm_expm1_from(-lam, e) * sg_hemi_factor(z, lam)) / (1.0f + e);
 }
 
@@ -147,7 +147,7 @@ INLINE sg_psi sg_psi_from(real lam, real el, real El) {
        E/lam^2 would overflow, t < 1e-4 and the t -> 0 branch is taken whatever l is. */
     real l = pm_max(lam, 1e-18f), il = 1.0f / l;
     p.t = sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
-    p.g = pm_exp(-(p.t * p.t));
+    p.g = pm_exp_neg(-(p.t * p.t));
     p.erfc_t = pm_erfc_from(p.t, p.g);
     p.inv_t = 1.0f / (2.0f * sqrt(M_PI_F) * pm_max(p.t, FLT_MIN));
     sg_cosine_bounds(lam, el, El, il, &p.up, &p.lo);   /* il = 1/lam there: lam > 0.5 */
@@ -155,7 +155,7 @@ INLINE sg_psi sg_psi_from(real lam, real el, real El) {
 }
 
 INLINE sg_psi sg_psi_of(real lam) {
-    real e = pm_exp(-lam);
+    real e = pm_exp_neg(-lam);
     return sg_psi_from(lam, e, sg_expm1_over_x_from(-lam, e));
 }
 
@@ -163,7 +163,7 @@ INLINE real sg_psi_at(sg_psi p, real z) {
     z = pm_clamp(z, -1.0f, 1.0f);
     /* one Gaussian gz = e^{-t^2 z^2}, shared by erfc(-t z) and the term gz (e^a - 1), a = t^2 (z^2 - 1)
        <= 0, which is g - gz where |a| >= ln 2 (e^a <= 1/2: no cancellation) and gz expm1(a) inside */
-    real t = p.t, tz = t * z, gz = pm_exp(-(tz * tz)), a = t * t * (z * z - 1.0f);
+    real t = p.t, tz = t * z, gz = pm_exp_neg(-(tz * tz)), a = t * t * (z * z - 1.0f);
     real m = pm_select(p.g - gz, gz * pm_expm1_small(a), a > -0.693147f);
     real f = 0.5f * (z * pm_erfc_from(-tz, gz) + p.erfc_t) - m * p.inv_t;
     f = pm_select(pm_clamp(f, 0.0f, 1.0f), 0.5f * (1.0f + z), t < SG_TINY_T);
@@ -179,7 +179,7 @@ INLINE real sg_clamped_cosine_accurate(real z, real lam) {
    written 2 / (1 + 2/lam) so that no lam up to FLT_MAX overflows it (lam = 0: 2/inf = 0). */
 INLINE real sg_clamped_cosine_cheap(real z, real lam) {
     real l2 = 2.0f / (1.0f + 2.0f / lam);
-    return 2.0f * pm_exp(l2 * (pm_clamp(z, -1.0f, 1.0f) - 1.0f)) / (2.0f + lam);
+    return 2.0f * pm_exp_neg(l2 * (pm_clamp(z, -1.0f, 1.0f) - 1.0f)) / (2.0f + lam);
 }
 
 /* Banerjee et al. 2005: lam ~ r (3 - r^2) / (1 - r^2) from a mean-vector length r (§1.7).
@@ -270,9 +270,9 @@ INLINE sg_light sg_incoming_lobe(sg_position p, float3 xi_v, float lam_v, real3 
     real log_a;
     /* product of G(w; -xi_v, lam_v) (the lobe seen from x) and G(w; xi_p, lam_p) */
     sg_product(r3s(-xi_v), (real)lam_v, p.xi_p, p.lam_p, fallback, &s.axis, &s.lam, &log_a);
-    s.amp = pm_exp(log_a) * p.scale;
+    s.amp = pm_exp_neg(log_a) * p.scale;
     rmask tiny = log_a < -80.0f;
-    if (RANY(tiny)) s.amp = pm_select(s.amp, pm_exp(log_a + log(p.scale)), tiny);
+    if (RANY(tiny)) s.amp = pm_select(s.amp, pm_exp_neg(log_a + log(p.scale)), tiny);   /* <= -80 + 67.3 */
     return s;
 }
 

@@ -30,7 +30,7 @@ INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_fr
     sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
     L.amp *= scale;
     /* e^-lam and E(-lam) of the lobe, shared by Psi's bounds and the glossy sg_integral (§1.2) */
-    real e = pm_exp(-L.lam), E = sg_expm1_over_x_from(-L.lam, e);
+    real e = pm_exp_neg(-L.lam), E = sg_expm1_over_x_from(-L.lam, e);
 #if DIFFUSE_METHOD == 0
     real td = L.amp * sg_psi_at(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis));
 #else
@@ -42,7 +42,7 @@ INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_fr
     real ts = L.amp * sg_glossy_ndf(f, L.axis, L.lam, sg_integral_from(e, E));
 #else
     real lexp, g = sg_glossy_asg(f, L.axis, L.lam, &lexp);
-    real ts = L.amp * (g * pm_exp(lexp));
+    real ts = L.amp * (g * pm_exp_neg(lexp));
     /* where the ASG's Gaussian alone underflows, exponentiate once with ln(amp g) (§7 #18) */
     rmask tiny = lexp < -80.0f;
     if (RANY(tiny)) ts = pm_select(ts, pm_exp(lexp + log(L.amp) + log(g)), tiny);

@@ -532,8 +532,9 @@ BUILTINS = {
 }
 # pmath.h: the built-in each pm_* name stands for, its plain form, and the VSGL_PLAIN_MATH bit
 # that picks the plain form. The _from/_small forms (an expm1 or erfc whose exp factor the caller
-# shares) are the built-in in the built-in build, so each counts as that one call.
-PM_BUILTIN = {"max": "fmax", "min": "fmin", "clamp": "clamp", "select": "select", "exp": "exp", "expm1": "expm1",
+# shares) and exp_neg (exp of x <= 0) are the built-in in the built-in build, so each counts as that
+# one call.
+PM_BUILTIN = {"max": "fmax", "min": "fmin", "clamp": "clamp", "select": "select", "exp": "exp", "exp_neg": "exp", "expm1": "expm1",
               "expm1_from": "expm1", "expm1_small": "expm1", "erf": "erf", "erfc": "erfc", "erfc_from": "erfc"}
 PLAIN_FOR = {"exp": "plain_exp", "expm1": "plain_expm1", "erf": "plain_erf", "erfc": "plain_erfc",
              "fmax": "plain_max", "fmin": "plain_min", "clamp": "plain_clamp", "select": "plain_select"}
