@@ -1,8 +1,10 @@
 /* Plain-arithmetic forms of the built-ins the hot loops call, and the pm_* names the kernels use.
 
    The pip PoCL 3.0-rc2 runs several built-ins far below its FMA rate (PLATFORM_NOTES.md; measured
-   per built-in by `vsgl-cl bench kernels`), while x * a + b reaches the peak. Each kernel calls
-   pm_exp, pm_expm1, pm_erf, pm_erfc, pm_max, pm_min, pm_clamp and pm_select; the build option
+   per built-in by `vsgl-cl bench kernels`), while x * a + b reaches the peak. The kernels call
+   pm_exp, pm_exp_neg (x <= 0), pm_expm1, pm_expm1_from / pm_expm1_small (with e^x shared or for
+   |x| < ln 2), pm_erf, pm_erfc_from (with e^{-x^2} shared), pm_max, pm_min, pm_clamp and
+   pm_select; the build option
    -DVSGL_PLAIN_MATH=<mask> (device.Runtime: all bits on CPUs, none on GPUs; env VSGL_PLAIN_MATH)
    maps each group to the plain form below or to the built-in:
      PM_MINMAX (1): fmax fmin clamp select;   PM_EXP (2): exp;   PM_SPECIAL (4): expm1 erf erfc.
@@ -88,6 +90,7 @@ PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS)
 /* expm1: Taylor series to x^9 on |x| < ln 2 (truncation < 1.1e-8 relative; plain_expm1_small,
    valid there only), exp(x) - 1 outside, where |exp(x) - 1| >= 1/2 does not cancel.
    plain_expm1_from takes ex = exp(x) from a caller that needs it too (e^-lam and E(-lam)). */
+#define PM_EXPM1_SERIES_MAX 0.693147f   /* ln 2: plain_expm1_small's range */
 #define PLAIN_EXPM1(T)                                                                              \
     PLAIN T plain_expm1_small(T x) {                                                               \
         T p = x * (1.0f / 362880.0f) + (1.0f / 40320.0f);                                          \
@@ -100,7 +103,7 @@ PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS)
         return p * (x * x) + x;                                                                    \
     }                                                                                              \
     PLAIN T plain_expm1_from(T x, T ex) {                                                          \
-        return plain_select(ex - 1.0f, plain_expm1_small(x), x > -0.693147f && x < 0.693147f);     \
+        return plain_select(ex - 1.0f, plain_expm1_small(x), fabs(x) < PM_EXPM1_SERIES_MAX);        \
     }                                                                                              \
     PLAIN T plain_expm1(T x) { return plain_expm1_from(x, plain_exp(x)); }
 PLAIN_EXPM1(float)
@@ -186,14 +189,12 @@ PLAIN_ERF(real, any)
 #define pm_expm1_small plain_expm1_small
 #define pm_expm1_from plain_expm1_from
 #define pm_erf plain_erf
-#define pm_erfc plain_erfc
 #define pm_erfc_from plain_erfc_from
-#else   /* the built-ins ignore the shared factor; the compiler drops its computation */
+#else   /* the built-ins ignore the shared factor (computed anyway where the caller uses it too) */
 #define pm_expm1 expm1
 #define pm_expm1_small expm1
 #define pm_expm1_from(x, ex) expm1(x)
 #define pm_erf erf
-#define pm_erfc erfc
 #define pm_erfc_from(x, g) erfc(x)
 #endif
 

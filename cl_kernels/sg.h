@@ -164,7 +164,7 @@ INLINE real sg_psi_at(sg_psi p, real z) {
     /* one Gaussian gz = e^{-t^2 z^2}, shared by erfc(-t z) and the term gz (e^a - 1), a = t^2 (z^2 - 1)
        <= 0, which is g - gz where |a| >= ln 2 (e^a <= 1/2: no cancellation) and gz expm1(a) inside */
     real t = p.t, tz = t * z, gz = pm_exp_neg(-(tz * tz)), a = t * t * (z * z - 1.0f);
-    real m = pm_select(p.g - gz, gz * pm_expm1_small(a), a > -0.693147f);
+    real m = pm_select(p.g - gz, gz * pm_expm1_small(a), a > -PM_EXPM1_SERIES_MAX);
     real f = 0.5f * (z * pm_erfc_from(-tz, gz) + p.erfc_t) - m * p.inv_t;
     f = pm_select(pm_clamp(f, 0.0f, 1.0f), 0.5f * (1.0f + z), t < SG_TINY_T);
     return 2.0f * (p.lo + (p.up - p.lo) * f);

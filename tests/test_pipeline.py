@@ -248,24 +248,38 @@ def test_cli_emission_flag_chooses_the_diffuse_lobe(tmp_path, capsys):
     assert imgs["vmf"].sum() > 1.02 * imgs["clamped_cosine"].sum()
 
 
-def test_flush_subnormals_changes_no_pixel_of_a_shipped_scene(tmp_path, capsys):
+def test_flush_subnormals_changes_no_pixel_of_a_shipped_scene(tmp_path, capsys, monkeypatch):
     """--flush-subnormals (-cl-denorms-are-zero) trades gradual underflow for speed on x86: on a
     shipped scene with glossy and diffuse lobes every pixel stays within 1e-6 of the image's peak
-    (measured: bit-identical on cornell_glossy), and the flag reaches the Renderer."""
-    from vsgl_cl import io
+    (measured: bit-identical on cornell_glossy). The flag and VSGL_FLUSH_SUBNORMALS reach the
+    Renderer's runtime (recorded from its build options)."""
+    from vsgl_cl import io, renderer
 
+    built = []
+    real = renderer.Runtime
+
+    class Recording(real):
+        def build_options(self, defines):
+            built.append(self.flush_subnormals)
+            return super().build_options(defines)
+
+    monkeypatch.setattr(renderer, "Runtime", Recording)
+    monkeypatch.delenv("VSGL_FLUSH_SUBNORMALS", raising=False)
     d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 24)
     scene = tmp_path / "s.json"
     scene.write_text(json.dumps(d))
     out = tmp_path / "f.exr"
     assert cli.main(["render", str(scene), "-o", str(out), "--method", "vsgl", "--rsm", "16", "--vsgls", "64",
                      "--flush-subnormals", "-q"]) == 0
+    assert built and all(built)
     flushed = io.read_exr(str(out))
+    built.clear()
     with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:
-        assert not r.runtime.flush_subnormals
         kept = r.render("vsgl")
-    with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64, flush_subnormals=True) as r:
-        assert r.runtime.flush_subnormals
+        assert not r.options["flush_subnormals"] and built and not any(built)
+    monkeypatch.setenv("VSGL_FLUSH_SUBNORMALS", "1")
+    with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:
+        assert r.options["flush_subnormals"] and r.runtime.flush_subnormals
         np.testing.assert_array_equal(r.render("vsgl").aovs["indirect"], flushed["indirect"])
     for k in ("indirect_diffuse", "indirect_glossy"):
         ref = kept.aovs[k]

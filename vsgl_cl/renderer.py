@@ -31,6 +31,7 @@ class Renderer:
         self.options = {**DEFAULT_OPTIONS, **self.scene.render, **opts}
         self.runtime = Runtime(device, fast_math=self.options["fast_math"],
                                flush_subnormals=self.options["flush_subnormals"])
+        self.options["flush_subnormals"] = self.runtime.flush_subnormals   # as resolved (env)
         self.tracer = raycast.Tracer(self.scene)
         self.effects = analyze(self.scene, self.options["effects"])
         self._materials = self.runtime.buffer(direct.pack_materials(self.scene))

@@ -312,7 +312,8 @@ DEFAULT_OPTIONS = {
     "reference_light_paths": None,   # light paths per sample; None: 2 per valid pixel
     "seed": 0,
     "fast_math": False,
-    "flush_subnormals": False,   # -cl-denorms-are-zero: faster on x86 CPUs, no gradual underflow
+    "flush_subnormals": None,   # -cl-denorms-are-zero (faster on x86, no gradual underflow); None: env
+                                # VSGL_FLUSH_SUBNORMALS=1, else off (device.Runtime)
     "effects": "auto",
 }
 OPTION_NAMES = tuple(DEFAULT_OPTIONS)
