@@ -1,0 +1,67 @@
+"""cl_kernels/pmath.h's plain forms on the device: plain_exp_neg is plain_exp bit for bit where the
+kernels call it (x <= 0), and erfc / erf meet the accuracy pmath.h states, against float64."""
+import numpy as np
+import pyopencl as cl
+import pytest
+from scipy import special
+
+from vsgl_cl.device import Runtime
+
+SRC = """#include "common.h"
+__kernel void k(__global const float *x, __global float *e, __global float *en, __global float *c,
+                __global float *f) {
+    int i = get_global_id(0);
+    real v = VLOAD(i, x);
+    VSTORE(plain_exp(v), i, e);
+    VSTORE(plain_exp_neg(v), i, en);
+    VSTORE(plain_erfc(v), i, c);
+    VSTORE(plain_erf(v), i, f);
+}"""
+
+
+def _run(x, vw):
+    rt = Runtime(vector_width=vw)
+    x = np.ascontiguousarray(x, np.float32)
+    n = -(-len(x) // 16) * 16
+    xp = np.zeros(n, np.float32)
+    xp[:len(x)] = x
+    prog = cl.Program(rt.context, SRC).build(options=rt.build_options({"VW": vw, "VSGL_PLAIN_MATH": 7}))
+    mf = cl.mem_flags
+    src = cl.Buffer(rt.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=xp)
+    outs = [cl.Buffer(rt.context, mf.WRITE_ONLY, 4 * n) for _ in range(4)]
+    prog.k(rt.queue, (n // vw,), None, src, *outs)
+    res = []
+    for b in outs:
+        h = np.empty(n, np.float32)
+        cl.enqueue_copy(rt.queue, h, b)
+        res.append(h[:len(x)])
+    return res
+
+
+@pytest.mark.parametrize("vw", [1, 16])
+def test_exp_neg_is_plain_exp_bit_for_bit(vw):
+    rng = np.random.default_rng(7)
+    x = np.concatenate([-rng.uniform(0, 100, 200000), -np.logspace(-45, 2, 20000),
+                        np.linspace(-87.34, -87.33, 5000), [0.0, -0.0, -np.inf, -87.33654, -87.336548],
+                        np.float32(-1e-40) * np.arange(10)]).astype(np.float32)
+    e, en, _, _ = _run(x, vw)
+    assert np.array_equal(e.view(np.int32), en.view(np.int32))
+    assert en[x == -np.inf][0] == 0 and np.all(en[x < -87.34] == 0)
+
+
+def test_erfc_and_erf_meet_pmath_h_bounds():
+    """erfc: relative error < 4.2e-7 plus 6e-8 x^2 (the rounding of x^2 in e^{-x^2}); erf < 4e-7,
+    wherever the float64 value is a normal float32."""
+    rng = np.random.default_rng(11)
+    x = np.concatenate([rng.uniform(-6, 9.3, 300000), rng.uniform(-1, 1, 50000),
+                        rng.uniform(-1e-3, 1e-3, 10000)]).astype(np.float32)
+    _, _, c, f = _run(x, 16)
+    x64 = x.astype(np.float64)
+    want_c, want_f = special.erfc(x64), special.erf(x64)
+    tiny = np.finfo(np.float32).tiny
+    ok = np.abs(want_c) > tiny
+    rel_c = np.abs(c[ok] - want_c[ok]) / want_c[ok]
+    assert np.all(rel_c <= 4.2e-7 + 6e-8 * x64[ok] ** 2), rel_c.max()
+    ok = np.abs(want_f) > tiny
+    rel_f = np.abs(f[ok] - want_f[ok]) / np.abs(want_f[ok])
+    assert rel_f.max() <= 4e-7, rel_f.max()
