@@ -284,3 +284,23 @@ def test_flush_subnormals_changes_no_pixel_of_a_shipped_scene(tmp_path, capsys, 
     for k in ("indirect_diffuse", "indirect_glossy"):
         ref = kept.aovs[k]
         assert ref.max() > 0 and np.abs(flushed[k] - ref).max() <= 1e-6 * ref.max(), k
+
+
+@pytest.mark.parametrize("method", ["direct", "vpl", "vsgl"])
+def test_the_gpu_build_renders_the_cpu_image(monkeypatch, method):
+    """VW = 1 with the OpenCL built-ins (VSGL_PLAIN_MATH=0) is what a GPU builds (device.Runtime);
+    run on the CPU it must give the image of the default CPU build (VW = 16, plain arithmetic):
+    the same formulas, only lanes, built-ins and rounding differ (measured: <= 1.9e-7 of the peak)."""
+    d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 16)
+    with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:
+        cpu = r.render(method)
+        assert r.runtime.vw == 16 and r.runtime.plain_math == 7
+    monkeypatch.setenv("VSGL_VECTOR_WIDTH", "1")
+    monkeypatch.setenv("VSGL_PLAIN_MATH", "0")
+    with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:
+        gpu = r.render(method)
+        assert r.runtime.vw == 1 and r.runtime.plain_math == 0
+    for k in ("direct", "indirect_diffuse", "indirect_glossy"):
+        a, b = gpu.aovs[k], cpu.aovs[k]
+        assert np.isfinite(a).all() and (k == "direct" or method == "direct" or b.max() > 0), k
+        assert np.abs(a - b).max() <= 2e-6 * max(b.max(), 1e-30), (k, np.abs(a - b).max(), b.max())
