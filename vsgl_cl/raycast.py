@@ -338,10 +338,11 @@ def render_gbuffer(scene: Scene, tracer: Tracer) -> GBuffer:
     o, d = camera_rays(scene)
     hit, pos, ns, ng, mat, _ = tracer._surface32(o, d)
     h, w = scene.camera.height, scene.camera.width
+    if not hit.all():   # on the planes, by index: a boolean mask of the (h, w, 3) rows cost ~5x more
+        miss = np.flatnonzero(~hit)
+        for a in (pos, ns, ng):
+            a[:, miss] = 0.0
     pos, ns, ng = (_rows(a, h, w) for a in (pos, ns, ng))
-    if not hit.all():
-        miss = ~hit.reshape(h, w)
-        pos[miss] = ns[miss] = ng[miss] = 0.0
     view = np.negative(d, dtype=np.float32).reshape(h, w, 3)
     return GBuffer(pos, ns, ng, mat.reshape(h, w), view, tracer.origin.copy())
 
@@ -490,8 +491,9 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
     valid = gbuf.material.reshape(-1) >= 0
     every = bool(valid.all())
     p, ng = gbuf.position.reshape(-1, 3), gbuf.geo_normal.reshape(-1, 3)
-    if not every:
-        p, ng = p[valid], ng[valid]
+    if not every:   # np.take of the hit rows: a boolean row mask costs ~4x as much (~0.2 ms at 128^2)
+        valid = np.flatnonzero(valid)
+        p, ng = np.take(p, valid, axis=0), np.take(ng, valid, axis=0)
     p, ng = np.ascontiguousarray(p.T), np.ascontiguousarray(ng.T)
     fo = np.asarray(gbuf.frame_origin, np.float64)
     same = np.array_equal(fo, tracer.origin)
