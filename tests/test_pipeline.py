@@ -304,3 +304,32 @@ def test_the_gpu_build_renders_the_cpu_image(monkeypatch, method):
         a, b = gpu.aovs[k], cpu.aovs[k]
         assert np.isfinite(a).all() and (k == "direct" or method == "direct" or b.max() > 0), k
         assert np.abs(a - b).max() <= 2e-6 * max(b.max(), 1e-30), (k, np.abs(a - b).max(), b.max())
+
+
+def test_rsms_traced_beside_the_gbuffer_change_nothing(monkeypatch):
+    """The Renderer traces the RSMs on a second thread while the G-buffer and shadow rays run:
+    the frame is the one a sequential render gives, and an error in that thread reaches the caller
+    (the renderer stays usable)."""
+    d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 16)
+    with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=32) as r:
+        if r._rsm_pool is None:
+            pytest.skip("one core: RSMs are traced in order")
+        par = {m: r.render(m) for m in ("vsgl", "vpl")}
+        assert all("embree_rsm" in f.timings for f in par.values())
+        pool, r._rsm_pool = r._rsm_pool, None   # sequential
+        seq = {m: r.render(m) for m in ("vsgl", "vpl")}
+        r._rsm_pool = pool
+        for m in par:
+            for k in ("direct", "indirect_diffuse", "indirect_glossy"):
+                np.testing.assert_array_equal(par[m].aovs[k], seq[m].aovs[k])
+
+        def broken(*a, **k):
+            raise RuntimeError("rsm trace failed")
+
+        from vsgl_cl import raycast
+        real = raycast.render_rsms
+        monkeypatch.setattr(raycast, "render_rsms", broken)
+        with pytest.raises(RuntimeError, match="rsm trace failed"):
+            r.render("vsgl")
+        monkeypatch.setattr(raycast, "render_rsms", real)
+        np.testing.assert_array_equal(r.render("vsgl").aovs["indirect"], par["vsgl"].aovs["indirect"])

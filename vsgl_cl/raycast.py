@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -80,6 +81,7 @@ class Tracer:
         self.magnitude = 0.5 * self.diameter
         self._pool = ThreadPoolExecutor(THREADS) if THREADS > 1 else None
         self.rays_traced = 0
+        self._count_lock = threading.Lock()   # the Renderer traces RSMs on a second thread
         self._tiled = np.empty(0)   # self.origin repeated, for _relative32
         # Per-triangle tables, built on first use: _surface_table (float64), _table32 (float32),
         # _material_table, and _material_arrays' (scene.materials, arrays) pair.
@@ -93,10 +95,14 @@ class Tracer:
 
     def _map(self, fn, n):
         spans = [(a, min(a + _CHUNK, n)) for a in range(0, n, _CHUNK)]
-        self.rays_traced += n
+        self._count(n)
         if self._pool is None or len(spans) == 1:
             return [fn(a, b) for a, b in spans]
         return list(self._pool.map(lambda s: fn(*s), spans))
+
+    def _count(self, n):
+        with self._count_lock:
+            self.rays_traced += n
 
     def _relative32(self, points):
         """(n, 3) world points -> float32 (n, 3) relative to self.origin, subtracted in float64.
@@ -140,7 +146,7 @@ class Tracer:
     def _hits32(self, o, d):
         n = len(o)
         if n <= _CHUNK:   # one chunk: embreex's own arrays, no copies
-            self.rays_traced += n
+            self._count(n)
             r = self._embree.run(o, d, output=1)
             return r["tfar"], r["primID"], r["u"], r["v"]
         t = np.empty(n, np.float32)

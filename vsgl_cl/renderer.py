@@ -3,6 +3,7 @@ device buffers, the Embree scene) and runs the pipeline stages in one direction.
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -33,6 +34,10 @@ class Renderer:
                                flush_subnormals=self.options["flush_subnormals"])
         self.options["flush_subnormals"] = self.runtime.flush_subnormals   # as resolved (env)
         self.tracer = raycast.Tracer(self.scene)
+        # The RSMs are traced on a second thread while the G-buffer and shadow rays are (both are
+        # Embree and numpy, which release the GIL; no device work): cornell_glossy 128^2, RSM 128,
+        # 31 interleaved runs, 8.66 -> 5.85 ms for the three stages on the 2-core machine.
+        self._rsm_pool = ThreadPoolExecutor(1) if raycast.THREADS > 1 else None
         self.effects = analyze(self.scene, self.options["effects"])
         self._materials = self.runtime.buffer(direct.pack_materials(self.scene))
 
@@ -54,6 +59,24 @@ class Renderer:
         scene = self.scene if frame is None else self.scene.animated(frame)
         rt, timings = self.runtime, {}
         t0 = time.perf_counter()
+        # RSMs (indirect methods only) on the second thread, beside the G-buffer and shadow rays;
+        # timings["embree_rsm"] is its own wall time, overlapping embree_gbuffer and embree_shadow
+        rsm_job = None
+        if self._rsm_pool is not None and method in ("vsgl", "vpl", "vpl_visibility") and self.effects.indirect:
+            rsm_job = self._rsm_pool.submit(self._trace_rsms, scene, opts["rsm_resolution"])
+        try:
+            return self._render(scene, method, opts, frame, progress, rt, timings, t0, rsm_job)
+        finally:
+            if rsm_job is not None:   # never leave a trace running past the frame (e.g. on an error)
+                rsm_job.cancel() or rsm_job.exception()
+
+    def _trace_rsms(self, scene, resolution):
+        """raycast.render_rsms and its wall time (ms)."""
+        t = time.perf_counter()
+        rsms = raycast.render_rsms(scene, resolution, self.tracer)
+        return rsms, (time.perf_counter() - t) * 1e3
+
+    def _render(self, scene, method, opts, frame, progress, rt, timings, t0, rsm_job) -> Frame:
         gbuf = raycast.render_gbuffer(scene, self.tracer)
         timings["embree_gbuffer"] = (time.perf_counter() - t0) * 1e3
         t1 = time.perf_counter()
@@ -82,9 +105,7 @@ class Renderer:
         elif not self.effects.indirect:
             pass   # the reason is already in effects.skipped
         else:
-            t2 = time.perf_counter()
-            rsms = raycast.render_rsms(scene, opts["rsm_resolution"], self.tracer)
-            timings["embree_rsm"] = (time.perf_counter() - t2) * 1e3
+            rsms, timings["embree_rsm"] = rsm_job.result() if rsm_job else self._trace_rsms(scene, opts["rsm_resolution"])
             vpls = pyramid.upload_vpls(rt, scene, rsms, footprint=opts["vpl_footprint"] or method == "vsgl")
             ran.append("embree_rsm")
             if method == "vsgl":
@@ -139,6 +160,9 @@ class Renderer:
                 "view": up(gbuf.view_dir), "material": rt.buffer(mat)}
 
     def close(self):
+        if self._rsm_pool is not None:
+            self._rsm_pool.shutdown()
+            self._rsm_pool = None
         self.tracer.close()
 
     def __enter__(self):
