@@ -498,8 +498,8 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
     every = bool(valid.all())
     p, ng = gbuf.position.reshape(-1, 3), gbuf.geo_normal.reshape(-1, 3)
     if not every:   # np.take of the hit rows: a boolean row mask costs ~4x as much (~0.2 ms at 128^2)
-        valid = np.flatnonzero(valid)
-        p, ng = np.take(p, valid, axis=0), np.take(ng, valid, axis=0)
+        rows = np.flatnonzero(valid)
+        p, ng = np.take(p, rows, axis=0), np.take(ng, rows, axis=0)
     p, ng = np.ascontiguousarray(p.T), np.ascontiguousarray(ng.T)
     fo = np.asarray(gbuf.frame_origin, np.float64)
     same = np.array_equal(fo, tracer.origin)
@@ -525,7 +525,7 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
         if every:
             out[i] = vis
         else:
-            out[i, valid] = vis
+            out[i, rows] = vis
     return out.reshape(len(scene.lights), h, w)
 
 

@@ -22,7 +22,7 @@ SAMPLING_MODES = ("mip", "fis", "modified_fis", "two")
 DIFFUSE_METHODS = ("accurate", "sg_cosine")
 GLOSSY_METHODS = ("ndf_filtering", "asg")
 # The diffuse VSGL lobe's emission: the vMF fit of the paper (VSGL_MATH.md §2.4) or the same lobe
-# clipped at its reflectors' horizon (cl_kernels/sg.h sg_lambert_clip).
+# clipped at its reflectors' horizon (cl_kernels/sg.h sg_emission_of / sg_emission_at).
 DIFFUSE_EMISSIONS = ("vmf", "clamped_cosine")
 EFFECTS_MODES = ("auto", "all")
 REFERENCE_STRATEGIES = ("mis", "camera", "light")   # vsgl_cl.reference's estimators
