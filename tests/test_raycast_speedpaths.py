@@ -1,4 +1,6 @@
 """raycast.py's fast host paths give what the plain ones give (float32 rounding at most)."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -37,23 +39,72 @@ def test_embreex_reads_broadcast_and_strided_rays():
         t.close()
 
 
+def _flat(tilted=False, off=0.0):
+    """Flat quads only (every shading normal is the geometric one: the 12-plane table), or with
+    each triangle's three equal corner normals tilted away from it (the 15-plane table)."""
+    c = lambda *p: [x + off for x in p]
+    objs = [{"type": "quad", "origin": c(-1, 0, -1), "edge1": [0, 0, 2], "edge2": [2, 0, 0], "material": "white"},
+            {"type": "quad", "origin": c(-1, 0, -1), "edge1": [2, 0, 0], "edge2": [0, 1.5, 0], "material": "white"}]
+    cam = {"position": c(0.2, 1.2, 2.5), "look_at": c(0, 0.4, 0), "fov_y_deg": 70, "resolution": [40, 32]}
+    s = vsgl_cl.load_scene(scene([{"type": "point", "position": c(0.5, 1, 0.5), "intensity": [1, 1, 1]}],
+                                 objs, camera=cam))
+    if tilted:
+        n = s.normals.astype(np.float64) + np.array([0.3, 0.2, -0.25])
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+        s = dataclasses.replace(s, normals=n.astype(np.float32))
+    return s
+
+
+@pytest.mark.parametrize("layout", [21, 15, 12])
 @pytest.mark.parametrize("off", [0.0, 1e4])
-def test_float32_surface_matches_float64_surface(off):
-    s = vsgl_cl.load_scene(_spheres(off))
+def test_float32_surface_matches_float64_surface(off, layout):
+    """Every per-triangle table layout of _surface32 (smooth normals; flat, tilted; flat = ng)
+    gives the float64 surface() to a few float32 ulps, hits and misses alike."""
+    s = vsgl_cl.load_scene(_spheres(off)) if layout == 21 else _flat(layout == 15, off)
     t = raycast.Tracer(s)
     try:
+        assert len(t._table32()) == layout
         o, d = raycast.camera_rays(s)
         hit, pos, ns, ng, mat = t.surface(o, d)
-        hit32, pos32, ns32, ng32, mat32, cos = t._surface32(o, d)
+        hit32, pos32, ns32, ng32, mat32, cos, d32 = t._surface32(o, d)
         assert 0 < hit.sum() < len(hit)   # both hits and misses
         np.testing.assert_array_equal(hit32, hit)
         np.testing.assert_array_equal(mat32, mat)
+        np.testing.assert_array_equal(d32, d.T.astype(np.float32))
         h = hit
         scale = np.max(np.abs(pos[h] - t.origin))
         np.testing.assert_allclose(pos32.T[h], pos[h] - t.origin, rtol=0, atol=4 * 2.0 ** -24 * scale)
         np.testing.assert_allclose(ns32.T[h], ns[h], rtol=0, atol=4e-7)
         np.testing.assert_allclose(ng32.T[h], ng[h], rtol=0, atol=4e-7)
         np.testing.assert_allclose(cos[h], np.abs(np.sum(ng[h] * d[h], axis=1)), rtol=0, atol=4e-7)
+        if layout == 15:   # the tilt is seen (the normals are not ng's), and on ng's side
+            assert np.max(np.abs(ns32.T[h] - ng32.T[h])) > 0.1 and np.all(_dot_rows(ns32.T[h], ng32.T[h]) > 0)
+    finally:
+        t.close()
+
+
+def _dot_rows(a, b):
+    return np.sum(a * b, axis=1)
+
+
+def test_gbuffer_and_rsm_fields_are_views_of_planes():
+    """render_gbuffer's and _trace_rsm's (.., 3) fields are views of contiguous (3, n) planes, so
+    the device upload (Runtime.soa) and the shadow rays take each plane without a transpose;
+    every other field is contiguous."""
+    s = vsgl_cl.load_scene(glossy_room(LIGHTS["spot"], res=24))
+    t = raycast.Tracer(s)
+    try:
+        gb = raycast.render_gbuffer(s, t)
+        rsm = raycast.render_rsms(s, 16, t)[0]
+        for obj, vec, flat in ((gb, ("position", "normal", "geo_normal", "view_dir"), ("material",)),
+                               (rsm, ("position", "normal", "to_light", "flux", "flux_diffuse", "flux_specular"),
+                                ("roughness", "material", "footprint"))):
+            for f in vec:
+                a = getattr(obj, f)
+                assert a.shape[-1] == 3 and a.dtype == np.float32, f
+                assert a.reshape(-1, 3).T.flags.c_contiguous, f
+            for f in flat:
+                assert getattr(obj, f).flags.c_contiguous, f
     finally:
         t.close()
 
@@ -68,7 +119,7 @@ def test_one_chunk_and_many_chunks_agree(monkeypatch, chunk):
         gb = raycast.render_gbuffer(s, t)
         for f in ("position", "normal", "geo_normal", "material", "view_dir"):
             a = getattr(gb, f)
-            assert a.flags.c_contiguous and a.dtype == getattr(base[0], f).dtype
+            assert a.dtype == getattr(base[0], f).dtype
             np.testing.assert_array_equal(a, getattr(base[0], f))
         np.testing.assert_array_equal(raycast.light_visibility(s, t, gb), base[1])
     finally:

@@ -126,11 +126,13 @@ class Tracer:
 
     @staticmethod
     def _dirs32(dirs):
-        """(n, 3) float32 directions for embreex; a broadcast single direction stays a broadcast."""
+        """(n, 3) float32 directions for embreex, which reads any strides: float32 ones are taken as
+        they are (render_gbuffer's transposed camera planes), a broadcast single direction stays a
+        broadcast, others are converted."""
         d = np.asarray(dirs).reshape(-1, 3)
         if d.strides[0] == 0:
             return np.broadcast_to(d[0].astype(np.float32), d.shape)
-        return np.ascontiguousarray(d, np.float32)
+        return d if d.dtype == np.float32 else np.ascontiguousarray(d, np.float32)
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray):
         """Closest hits of (n, 3) world-space rays -> (tfar, prim, u, v); prim is -1 for a miss."""
@@ -203,52 +205,59 @@ class Tracer:
         return hit, np.ascontiguousarray(pos.T), np.ascontiguousarray(ns.T), np.ascontiguousarray(ng.T), mat
 
     def _material_arrays(self, scene):
-        """scene.material_arrays() with a zero row appended, which material index -1 (a miss)
-        takes; rebuilt only when scene.materials (a tuple) is another object."""
+        """scene.material_arrays() with a zero entry appended, which material index -1 (a miss)
+        takes, as contiguous planes ((3, M + 1) for the colours: _trace_rsm gathers planes); rebuilt
+        only when scene.materials (a tuple) is another object."""
         c = self._materials
         if c is None or c[0] is not scene.materials:
-            m = {k: np.concatenate([a, np.zeros_like(a[:1])]) for k, a in scene.material_arrays().items()}
+            m = {k: np.ascontiguousarray(np.concatenate([a, np.zeros_like(a[:1])]).T)
+                 for k, a in scene.material_arrays().items()}
             c = self._materials = (scene.materials, m)
         return c[1]
 
     def _surface32(self, origins, dirs):
         """surface() in float32 coordinates relative to self.origin, for the G-buffer and RSMs, whose
         outputs are float32 anyway -> (hit (n,) bool; position, shading normal, geometric normal as
-        (3, n) float32 planes; material (n,) int32, -1 for a miss; |geometric normal . dir| (n,)).
+        (3, n) float32 planes; material (n,) int32, -1 for a miss; |geometric normal . dir| (n,);
+        the float32 directions as (3, n) planes, a broadcast for a single direction).
         Rays that missed get finite values of the last triangle: callers replace them.
 
         Differs from surface() by a few float32 ulps (positions: ulps of their distance to the
         origin). float32 planes, one gather of 21 planes (15 when flat-shaded, see _table32),
         position and shading normal in one (6, n) update: the 64 x 64 cornell_glossy G-buffer's
         numpy time fell from ~0.65 to ~0.3 ms (Embree itself: ~0.45 ms)."""
-        t, prim, u, v = self.intersect(origins, dirs)
+        d32 = self._dirs32(dirs)
+        t, prim, u, v = self._hits32(self._relative32(origins), d32)
         hit = prim >= 0
         tab = self._table32()
         # intp indices and mode="wrap" (prim -1 takes the last triangle): np.take's default int32
         # conversion and bounds checks cost ~2x the gather itself (~0.1 ms a 64 x 64 call).
         p = prim.astype(np.intp)
         g = np.take(tab, p, axis=1, mode="wrap")
-        d = np.asarray(dirs).reshape(-1, 3).T.astype(np.float32)
-        if len(tab) == 15:   # flat shading: ns per triangle, on ng's side already
-            pos, ng, ns = g[0:3], g[9:12], g[12:15]
-            pos += u * g[3:6]
-            pos += v * g[6:9]
+        d = _planes(d32)
+        if len(tab) <= 15:   # flat shading: ns per triangle, on ng's side already (12: ns = ng)
+            pos, ng, ns = g[0:3], g[9:12], g[12:15] if len(tab) == 15 else None
+            pos += np.multiply(u, g[3:6], out=g[3:6])   # in place: no (3, n) temporaries
+            pos += np.multiply(v, g[6:9], out=g[6:9])
             c = _dot(ng, d)
-            side = np.where(c > 0, np.float32(-1), np.float32(1))
-            ns *= side
+            side = _side(c > 0)
+            if ns is not None:
+                ns *= side
         else:
             pn = g[0:6]      # v0 | n0 + u (e1 | n1 - n0) + v (e2 | n2 - n0)
-            pn += u * g[6:12]
-            pn += v * g[12:18]
+            pn += np.multiply(u, g[6:12], out=g[6:12])
+            pn += np.multiply(v, g[12:18], out=g[12:18])
             pos, ns, ng = pn[0:3], pn[3:6], g[18:21]
             ns /= np.maximum(np.sqrt(_dot(ns, ns)), np.float32(1e-30))
             # Shading normal on the geometric side first, then both toward the ray origin (two-sided).
             c = _dot(ng, d)
-            side = np.where(c > 0, np.float32(-1), np.float32(1))
-            ns *= np.where(_dot(ns, ng) < 0, -side, side)
+            side = _side(c > 0)
+            ns *= _side(_dot(ns, ng) < 0) * side
         ng *= side
+        if ns is None:
+            ns = ng.copy()
         mat = np.take(self._material_table(), p, mode="wrap")   # -1 takes the appended -1
-        return hit, pos, ns, ng, mat, np.abs(c)
+        return hit, pos, ns, ng, mat, np.abs(c), d
 
     def _material_table(self):
         """scene.tri_material as int32 with -1 appended (the material of a miss, prim -1)."""
@@ -262,7 +271,9 @@ class Tracer:
         (21, T) v0 - origin, n0 | e1, n1 - n0 | e2, n2 - n0 | unit geometric normal ng; or, when
         every triangle's three corner normals are equal (flat-shaded scenes, e.g. cornell_glossy),
         (15, T) v0 - origin | e1 | e2 | ng | the unit shading normal flipped to ng's side, which
-        gathers 6 planes fewer and skips the per-ray normalisation (~0.05 ms a 64 x 64 call)."""
+        gathers 6 planes fewer and skips the per-ray normalisation (~0.05 ms a 64 x 64 call); and
+        (12, T) without the last three where that normal is ng in float32 (every shipped flat scene:
+        3 planes fewer, ~0.04 ms a 128 x 128 call)."""
         tab = self._tab32
         if tab is None:
             f = self._surface_table()
@@ -272,6 +283,8 @@ class Tracer:
                 ns = f[12:15] / np.maximum(np.sqrt(np.sum(f[12:15] ** 2, axis=0)), 1e-300)
                 ns *= np.where(np.sum(ns * f[9:12], axis=0) < 0, -1.0, 1.0)
                 tab = np.concatenate([v0, f[3:6], f[6:9], f[9:12], ns])
+                if np.array_equal(tab[9:12].astype(np.float32), ns.astype(np.float32)):
+                    tab = tab[:12]
             else:
                 tab = np.concatenate([v0, f[12:15], f[3:6], f[15:18] - f[12:15], f[6:9], f[18:21] - f[12:15], f[9:12]])
             tab = self._tab32 = np.ascontiguousarray(tab, np.float32)
@@ -297,13 +310,32 @@ class Tracer:
 
 
 def _dot(a, b):
-    """Per-ray dot product of (3, n) planes."""
+    """Per-ray dot product of (3, n) planes (einsum: the same sums as a0 b0 + a1 b1 + a2 b2, but in
+    one pass; ~7x slower when a plane is strided, as the (3, n) transpose of (n, 3) rows is)."""
     return np.einsum("in,in->n", a, b)
 
 
-def _rows(planes, *shape):
-    """(3, n) planes -> contiguous float32 (*shape, 3); np.stack is ~2x faster than a transposed copy."""
-    return np.stack((planes[0], planes[1], planes[2]), axis=-1, dtype=np.float32).reshape(shape + (3,))
+def _planes(rows):
+    """(n, 3) float32 rows -> (3, n) planes, contiguous (a copy) unless they are the transposed view
+    of planes already; a broadcast single row stays a broadcast."""
+    t = rows.T
+    return t if rows.strides[0] == 0 else np.ascontiguousarray(t)
+
+
+def _side(mask):
+    """float32 -1 where `mask`, else 1: bool -> 0/1 -> 1 - 2 m, ~10x faster than np.where with
+    scalar branches (whose 0-d operands take numpy's slow broadcasting path)."""
+    s = mask.view(np.uint8).astype(np.float32)
+    s *= np.float32(-2)
+    s += np.float32(1)
+    return s
+
+
+def _as_rows(planes, *shape):
+    """(3, n) planes -> a (*shape, 3) view of them (GBuffer and RSM fields): no copy. Its
+    reshape(-1, 3) is again a view, whose .T is the planes, so the device uploads (Runtime.soa)
+    and the shadow rays read them back without a transpose."""
+    return planes.reshape((3,) + shape).transpose(tuple(range(1, len(shape) + 1)) + (0,))
 
 
 def onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -320,10 +352,12 @@ def onb(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def camera_rays(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     """Primary rays through pixel centres -> origins, unit directions (H*W, 3) float64 (read-only:
     cached per camera, since every frame of a still camera traces the same rays)."""
-    cam = scene.camera
-    d = _camera_dirs(tuple(cam.position), tuple(cam.forward), tuple(cam.right), tuple(cam.up), cam.fov_y_deg,
-                     cam.width, cam.height)
-    return np.broadcast_to(cam.position, d.shape), d
+    d = _camera_dirs(*_camera_key(scene.camera))
+    return np.broadcast_to(scene.camera.position, d.shape), d
+
+
+def _camera_key(cam):
+    return tuple(cam.position), tuple(cam.forward), tuple(cam.right), tuple(cam.up), cam.fov_y_deg, cam.width, cam.height
 
 
 @functools.lru_cache(maxsize=16)
@@ -340,16 +374,23 @@ def _camera_dirs(position, forward, right, up, fov_y_deg, w, h):
     return d
 
 
+@functools.lru_cache(maxsize=16)
+def _camera_planes32(*key):
+    """_camera_dirs as read-only float32 (3, n) planes, for render_gbuffer."""
+    d = np.ascontiguousarray(_camera_dirs(*key).T, np.float32)
+    d.setflags(write=False)
+    return d
+
+
 def render_gbuffer(scene: Scene, tracer: Tracer) -> GBuffer:
-    o, d = camera_rays(scene)
-    hit, pos, ns, ng, mat, _ = tracer._surface32(o, d)
+    d = _camera_planes32(*_camera_key(scene.camera)).T   # (n, 3) rows, a view of the planes
+    hit, pos, ns, ng, mat, _, d32 = tracer._surface32(np.broadcast_to(scene.camera.position, d.shape), d)
     h, w = scene.camera.height, scene.camera.width
-    if not hit.all():   # on the planes, by index: a boolean mask of the (h, w, 3) rows cost ~5x more
-        miss = np.flatnonzero(~hit)
+    if not hit.all():   # on the planes, in place: a boolean mask of the (h, w, 3) rows cost ~10x more
+        miss = ~hit
         for a in (pos, ns, ng):
-            a[:, miss] = 0.0
-    pos, ns, ng = (_rows(a, h, w) for a in (pos, ns, ng))
-    view = np.negative(d, dtype=np.float32).reshape(h, w, 3)
+            np.copyto(a, 0.0, where=miss)
+    pos, ns, ng, view = (_as_rows(a, h, w) for a in (pos, ns, ng, np.negative(d32)))
     return GBuffer(pos, ns, ng, mat.reshape(h, w), view, tracer.origin.copy())
 
 
@@ -369,8 +410,10 @@ def _rect_solid_angle(u0, u1, v0, v1):
 
 
 def _perspective_texels(axis, right, up, tan_half, n):
-    """Unit directions (N*N,3) through texel centres and their exact solid angles (N*N,); both
-    read-only, cached per frame and resolution (every frame of a still light reuses them)."""
+    """Unit directions (N*N,3) through texel centres, their exact solid angles (N*N,) and the
+    directions in float32 (a (N*N, 3) view of (3, N*N) planes, what Tracer._surface32 traces
+    without a conversion); all read-only, cached per frame and resolution (every frame of a still
+    light reuses them)."""
     return _texels(tuple(np.asarray(axis, float)), tuple(np.asarray(right, float)), tuple(np.asarray(up, float)),
                    float(tan_half), int(n))
 
@@ -386,9 +429,10 @@ def _texels(axis, right, up, tan_half, n):
     u0, v1 = np.meshgrid(edges[:-1], edges[::-1][:-1])
     u1, v0 = np.meshgrid(edges[1:], edges[::-1][1:])
     d, dw = d.reshape(-1, 3), _rect_solid_angle(u0, u1, v0, v1).reshape(-1)
-    d.setflags(write=False)
-    dw.setflags(write=False)
-    return d, dw
+    d32 = np.ascontiguousarray(d.T, np.float32)
+    for a in (d, dw, d32):
+        a.setflags(write=False)
+    return d, dw, d32.T
 
 
 def spot_falloff(cos_theta, cutoff_deg, beam_deg):
@@ -401,14 +445,14 @@ def spot_falloff(cos_theta, cutoff_deg, beam_deg):
 
 @functools.lru_cache(maxsize=64)
 def _spot_texels(direction, cutoff_deg, beam_deg, n):
-    """A spot light's texel directions, solid angles and falloff x solid angle (N*N,), read-only,
-    cached per light frame and resolution like _texels (~0.2 ms a face at 64 x 64)."""
+    """A spot light's float32 texel directions, solid angles and falloff x solid angle (N*N,),
+    read-only, cached per light frame and resolution like _texels (~0.2 ms a face at 64 x 64)."""
     axis = np.asarray(direction, np.float64)
     t, b = onb(axis)
-    d, dw = _perspective_texels(axis, t, b, math.tan(math.radians(cutoff_deg)), n)
+    d, dw, d32 = _perspective_texels(axis, t, b, math.tan(math.radians(cutoff_deg)), n)
     weight = spot_falloff(d @ axis, cutoff_deg, beam_deg) * dw
     weight.setflags(write=False)
-    return d, dw, weight
+    return d32, dw, weight
 
 
 def render_rsms(scene: Scene, resolution: int, tracer: Tracer) -> list[RSM]:
@@ -421,7 +465,7 @@ def render_rsms(scene: Scene, resolution: int, tracer: Tracer) -> list[RSM]:
                                   d, light.intensity, weight, dw, light.position))
         elif isinstance(light, PointLight):
             for f, (a, r, u) in enumerate(CUBE_FACES):
-                d, dw = _perspective_texels(np.array(a, float), np.array(r, float), np.array(u, float), 1.0, resolution)
+                _, dw, d = _perspective_texels(np.array(a, float), np.array(r, float), np.array(u, float), 1.0, resolution)
                 out.append(_trace_rsm(scene, tracer, i, f, "cube", np.broadcast_to(light.position, d.shape),
                                       d, light.intensity, dw, dw, light.position))
         elif isinstance(light, DirectionalLight):
@@ -457,29 +501,35 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
     """Trace one face. Texel flux is weight (n,) x color (3,). `measure` is the texel's solid
     angle (perspective: rays from `origin`) or area (orthographic).
 
-    float32 planes from Tracer._surface32, (n, 3) rows only at the end: at 64 x 64 texels ~0.45 ms
-    of numpy instead of ~1.2 ms (float64 rows, where/astype per field; Embree: ~0.45 ms)."""
+    float32 (3, n) planes from Tracer._surface32 throughout; the RSM's (N, N, 3) fields are views
+    of them (_as_rows). At 128 x 128 texels ~0.6 ms of numpy (Embree: ~1.7 ms); float64 rows,
+    where/astype per field, took ~2.5x as long."""
     n = int(round(math.sqrt(len(d))))
-    hit, pos, ns, ng, mat, cos = tracer._surface32(o, d)
+    hit, pos, ns, ng, mat, cos, d32 = tracer._surface32(o, d)
     m = tracer._material_arrays(scene)   # material -1 takes its zero row
     if projection == "orthographic":
-        start = tracer._relative32(o).T   # (3, n) ray origins
+        start = _planes(tracer._relative32(o))   # (3, n) ray origins
         foot = measure / np.maximum(cos, 1e-6)
     else:
         start = (np.asarray(origin, np.float64) - tracer.origin).astype(np.float32)[:, None]   # the light
         rel = pos - start
         foot = measure * _dot(rel, rel) / np.maximum(cos, 1e-6)
-    to_light = np.negative(d, dtype=np.float32).reshape(n, n, 3)
-    if not hit.all():   # empty texels: finite, at the ray origin, normal toward the light (§2.1)
-        pos = np.where(hit, pos, start)
-        ns = np.where(hit, ns, to_light.reshape(-1, 3).T)
-    phi = _rows(np.asarray(color, np.float64)[:, None] * np.where(hit, weight, 0.0), n, n)
+    to_light = np.negative(d32)   # a full (3, n) array, also for a broadcast direction
+    weight = np.array(weight, np.float64)
+    if not hit.all():   # empty texels: finite, at the ray origin, normal toward the light (§2.1), no flux
+        miss = ~hit   # masked copies in place: np.where(hit, ...) or index assignment cost 3-6x more
+        np.copyto(pos, start, where=miss)
+        np.copyto(ns, to_light, where=miss)
+        np.copyto(weight, 0.0, where=miss)
+        np.copyto(foot, 0.0, where=miss)
+    phi = np.multiply.outer(np.asarray(color, np.float64), weight).astype(np.float32)
     mi = mat.astype(np.intp)   # -1 takes the zero row (see Tracer._surface32 for intp / wrap)
-    texels = lambda a: np.take(a, mi, axis=0, mode="wrap").reshape(n, n, -1)
-    return RSM(light=light, face=face, projection=projection, position=_rows(pos, n, n), normal=_rows(ns, n, n),
-               to_light=to_light, flux=phi, flux_diffuse=phi * texels(m["diffuse"]),
-               flux_specular=phi * texels(m["specular"]), roughness=texels(m["roughness"]).reshape(n, n),
-               material=mat.reshape(n, n), footprint=np.where(hit, foot, 0).astype(np.float32).reshape(n, n),
+    texels = lambda a: np.take(a, mi, axis=-1, mode="wrap")   # (3, n) planes or (n,) per texel
+    rows = lambda a: _as_rows(a, n, n)
+    return RSM(light=light, face=face, projection=projection, position=rows(pos), normal=rows(ns),
+               to_light=rows(to_light), flux=rows(phi), flux_diffuse=rows(phi * texels(m["diffuse"])),
+               flux_specular=rows(phi * texels(m["specular"])), roughness=texels(m["roughness"]).reshape(n, n),
+               material=mat.reshape(n, n), footprint=foot.astype(np.float32).reshape(n, n),
                moment_origin=np.asarray(origin, np.float64) - tracer.origin, frame_origin=tracer.origin.copy())
 
 
@@ -496,11 +546,12 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
     h, w = gbuf.material.shape
     valid = gbuf.material.reshape(-1) >= 0
     every = bool(valid.all())
-    p, ng = gbuf.position.reshape(-1, 3), gbuf.geo_normal.reshape(-1, 3)
-    if not every:   # np.take of the hit rows: a boolean row mask costs ~4x as much (~0.2 ms at 128^2)
+    # (3, n) planes: views for render_gbuffer's G-buffers (raycast._as_rows), a transpose otherwise
+    p, ng = gbuf.position.reshape(-1, 3).T, gbuf.geo_normal.reshape(-1, 3).T
+    if not every:   # np.take of the hit columns: a boolean mask costs ~4x as much (~0.2 ms at 128^2)
         rows = np.flatnonzero(valid)
-        p, ng = np.take(p, rows, axis=0), np.take(ng, rows, axis=0)
-    p, ng = np.ascontiguousarray(p.T), np.ascontiguousarray(ng.T)
+        p, ng = np.take(p, rows, axis=1, mode="wrap"), np.take(ng, rows, axis=1, mode="wrap")   # wrap: no checks
+    p, ng = np.ascontiguousarray(p), np.ascontiguousarray(ng)
     fo = np.asarray(gbuf.frame_origin, np.float64)
     same = np.array_equal(fo, tracer.origin)
     eps = np.float32(tracer.epsilon)
@@ -508,20 +559,20 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
     for i, light in enumerate(scene.lights):
         if isinstance(light, DirectionalLight):
             wl = -np.asarray(light.direction, np.float32)
-            o = p + np.where(wl @ ng >= 0, eps, -eps) * ng
+            o = p + (eps * _side(wl @ ng < 0)) * ng
             wl, far = np.broadcast_to(wl, (p.shape[1], 3)), np.float32(1e30)
         else:
             lp = (np.asarray(light.position, np.float64) - fo).astype(np.float32)[:, None]
             wl = lp - p
             wl /= np.maximum(np.sqrt(_dot(wl, wl)), np.float32(1e-30))
-            o = p + np.where(_dot(ng, wl) >= 0, eps, -eps) * ng
+            o = p + (eps * _side(_dot(ng, wl) < 0)) * ng
             t = lp - o
             far = np.maximum(np.sqrt(_dot(t, t)) - eps, np.float32(0))
             wl = wl.T
         if same:   # Embree takes the (n, 3) views of the planes as they are (~0.06 ms a light at 64 x 64)
             vis = tracer._occluded32(o.T, wl, np.array(np.broadcast_to(far, o.shape[1:]), np.float32))
         else:      # visible() takes world rays (and subtracts tracer.origin)
-            vis = tracer.visible(_rows(o, o.shape[1]) + fo, wl, np.broadcast_to(far, o.shape[1:]))
+            vis = tracer.visible(np.ascontiguousarray(o.T, np.float64) + fo, wl, np.broadcast_to(far, o.shape[1:]))
         if every:
             out[i] = vis
         else:
