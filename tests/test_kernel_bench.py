@@ -210,6 +210,14 @@ def test_quick_harness_consistency(quick_run):
             assert w["max_rel_diff"] < 1e-4 and w["nonfinite_pixels"] == 0 and w["speedup"] > 0, name
     assert res["whatif"]["vpl_gather"]["max_rel_diff"] < 1e-4
     assert sum(v["pipeline"] for v in res["whatif"]["variants"].values()) == (res["whatif"]["pipeline_plain_math"] != 0)
+    # every diffuse x glossy method was built with what it is named: the pipeline's own methods
+    # shade its image exactly, each other combination a different one; times are against the VPL gather
+    meth = res["whatif"]["methods"]
+    assert set(meth) == {f"{d} + {g}" for d in ("accurate", "sg_cosine") for g in ("ndf_filtering", "asg")}
+    assert [k for k, v in meth.items() if v["pipeline"]] == ["accurate + ndf_filtering"]
+    for k, v in meth.items():
+        assert (v["max_rel_diff"] == 0.0) == v["pipeline"] and v["nonfinite_pixels"] == 0, k
+        assert v["vs_vpl_gather"] == pytest.approx(v["ms"] / res["whatif"]["vpl_gather"]["ms"]), k
     assert res["embree"]["rays"] > 0 and res["embree"]["bare_rays_per_s"] > 0
 
 

@@ -1320,9 +1320,16 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
     if rt.flush_subnormals:
         del extra["flush_subnormals"]   # the pipeline's own build
     shade.update({name: whatif_kernel(rt, pipe.defines, options=(o,)) for name, o in extra.items()})
+    # every diffuse x glossy method (renderer options diffuse_method / glossy_method), the pipeline's
+    # build otherwise: what each costs against the VPL gather at equal light count
+    from .shading import DIFFUSE_CODES, GLOSSY_CODES
+
+    combos = {f"{dm} + {gm}": (dc, gc) for dm, dc in DIFFUSE_CODES.items() for gm, gc in GLOSSY_CODES.items()}
+    methods = {name: whatif_kernel(rt, {**pipe.defines, "DIFFUSE_METHOD": dc, "GLOSSY_METHOD": gc})
+               for name, (dc, gc) in combos.items()}
     vk = {"vpl_builtin": whatif_kernel(rt, {**vdef, "VSGL_PLAIN_MATH": 0}, "vpl_gather", "vpl_gather"),
           "vpl_pipeline": whatif_kernel(rt, vdef, "vpl_gather", "vpl_gather")}
-    fns = {name: shading(k, name) for name, k in shade.items()}
+    fns = {name: shading(k, name) for name, k in {**shade, **methods}.items()}
     fns.update({name: gather(k, name) for name, k in vk.items()})
     times = interleave(fns, runs)
     t = {k: _med(v) for k, v in times.items()}
@@ -1336,8 +1343,12 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
                      "ms": t[name] * 1e3, "speedup": t["builtin"] / t[name], **_diff(outs[name], outs["builtin"])}
     vpl = {"plain_math": rt.plain_math, "ms": t["vpl_pipeline"] * 1e3, "builtin_ms": t["vpl_builtin"] * 1e3,
            "speedup": t["vpl_builtin"] / t["vpl_pipeline"], **_diff(outs["vpl_pipeline"], outs["vpl_builtin"])}
+    ours = (pipe.defines["DIFFUSE_METHOD"], pipe.defines["GLOSSY_METHOD"])
+    build = next((k for k, v in res.items() if v["pipeline"]), "builtin")   # the pipeline's build, same methods
+    meth = {name: {"ms": t[name] * 1e3, "vs_vpl_gather": t[name] / t["vpl_pipeline"], "pipeline": combos[name] == ours,
+                   **_diff(outs[name], outs[build])} for name in methods}
     return {"builtin_ms": t["builtin"] * 1e3, "pipeline_plain_math": rt.plain_math, "variants": res,
-            "vpl_gather": vpl}
+            "vpl_gather": vpl, "methods": meth}
 
 
 # ============================================================================== cost model
@@ -1637,6 +1648,13 @@ def table(res: dict) -> str:
     vv = w["vpl_gather"]
     L.append(f"| vpl_gather as the pipeline builds it (all built-ins: {vv['builtin_ms']:.2f} ms) | {vv['plain_math']} | "
              f"{vv['ms']:.2f} | {vv['speedup']:.2f}x | {vv['max_rel_diff']:.1e} |")
+    if w.get("methods"):
+        L += ["", f"## Shading methods (diffuse_method + glossy_method; same inputs and run; sg_cosine + asg are the "
+                  f"2015 paper's) against the VPL gather at equal light count ({vv['ms']:.2f} ms)", "",
+              "| methods | ms | / VPL gather | max rel diff from the pipeline's |", "| --- | ---: | ---: | ---: |"]
+        for k, v in w["methods"].items():
+            L.append(f"| {k}{' = the pipeline' if v['pipeline'] else ''} | {v['ms']:.2f} | {v['vs_vpl_gather']:.2f} | "
+                     f"{v['max_rel_diff']:.1e} |")
     cm = res["cost_model"]
     L += ["", f"## Cost model of one pixel-VSGL pair (both lobes): predicted {cm['predicted_ns_per_pair']:.1f} ns, "
               f"measured {cm['measured_ns_per_pair']:.1f} ns", "", "| op | count | ns each | ns per pair | share |",
