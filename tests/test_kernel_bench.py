@@ -2,6 +2,7 @@
 device's, and the --quick harness output (structure and consistency) on tiny inputs."""
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -225,3 +226,16 @@ def test_bad_json_folder_fails_fast(tmp_path, capsys):
     assert cli.main(["bench", "kernels", "--quick", "--json", str(tmp_path / "no" / "x.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --json:")
+
+
+def test_pipeline_takes_a_mesh_scene():
+    """Pipeline(scene=path) resizes a copy of the JSON and still finds its meshes (their paths are
+    relative to the scene file, not to the working directory)."""
+    from vsgl_cl.bench import shipped_scenes
+
+    path = next(p for p in shipped_scenes() if os.path.basename(p) == "caustic_ring.json")
+    pipe = kb.Pipeline({**TINY, "pixels": 16, "rsm": 16, "vsgls": 8}, scene=path)
+    try:
+        assert len(pipe.scene.triangles) > 100 and pipe.gb["npix"] == 16 * 16 and pipe.vsgl_count > 0
+    finally:
+        pipe.close()

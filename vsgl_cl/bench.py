@@ -182,11 +182,7 @@ def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None
     d = copy.deepcopy(raw)
     res = resolution or (32 if quick else 64)
     d["camera"]["resolution"] = [res, res]
-    base = os.path.dirname(os.path.abspath(path))
-    for o in d["objects"]:
-        if o["type"] == "mesh":
-            o["path"] = os.path.join(base, o["path"])
-    scene = load_scene(d)
+    scene = load_scene(d, base_dir=os.path.dirname(os.path.abspath(path)))
     spp = spp or (64 if quick else 1024)
     rsm = 32 if quick else scene.render.get("rsm_resolution", 128)
     texels = rsm * rsm * sum(6 if L.kind == "point" else 1 for L in scene.lights)

@@ -1001,7 +1001,7 @@ class Pipeline:
         data["camera"]["resolution"] = [preset["pixels"], preset["pixels"]]
         data.setdefault("render", {}).update({"rsm_resolution": preset["rsm"], "vsgl_count": preset["vsgls"]})
         data.pop("animation", None)
-        self.scene = load_scene(data)
+        self.scene = load_scene(data, base_dir=os.path.dirname(os.path.abspath(path)))   # mesh paths
         self.renderer = Renderer(self.scene, device=device)
         self.rt = self.renderer.runtime
         self.tracer = self.renderer.tracer

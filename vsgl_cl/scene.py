@@ -445,13 +445,15 @@ def _obj_index(tok: str, count: int) -> int:
 
 
 # --------------------------------------------------------------------------- loading
-def load_scene(src) -> Scene:
-    """Load and validate a scene from a JSON file path or a dict (SCENE_FORMAT.md).
+def load_scene(src, base_dir=None) -> Scene:
+    """Load and validate a scene from a JSON file path or a dict (SCENE_FORMAT.md). Mesh paths
+    are relative to the file's folder; for a dict, to `base_dir` (default: the current directory),
+    e.g. the folder of the file a caller read and edited.
 
     Raises SceneError naming the JSON path of the first invalid field."""
     if isinstance(src, Scene):
         return src
-    base = os.getcwd()
+    base = os.fspath(base_dir) if base_dir is not None else os.getcwd()
     source = None
     if isinstance(src, (str, os.PathLike)):
         source = os.fspath(src)
