@@ -25,19 +25,28 @@
 
 /* One lobe's contribution per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3),
    glossy += amp L_s/C_in (x k_s later, §5.4). `pos`: the VSGL's positional part, shared by its
-   two lobes; `scale` multiplies the lobe's radiance. */
-INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_frame f, real3 *sum_d, real3 *sum_s) {
+   two lobes; `scale` multiplies the lobe's radiance. need_d / need_s: 0 where no lane's rho_d /
+   k_s is non-zero, whose sum the store multiplies by 0 whatever it is: it is not computed. */
+INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_frame f, int need_d, int need_s,
+                       real3 *sum_d, real3 *sum_s) {
     sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
     L.amp *= scale;
+    /* Where the amplitude underflowed to 0 in every lane, every term below is exactly +0 (0 times
+       finite factors), and adding +0 changes no sum: skip them (sharp lobes facing away from
+       these pixels; bit-identical). */
+    if (!RANY(L.amp > 0.0f)) return;
     /* e^-lam and E(-lam) of the lobe, shared by Psi's bounds and the glossy sg_integral (§1.2) */
     real e = pm_exp_neg(-L.lam), E = sg_expm1_over_x_from(-L.lam, e);
+    if (need_d) {
 #if DIFFUSE_METHOD == 0
-    real td = L.amp * sg_psi_at(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis));
+        real td = L.amp * sg_psi_at(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis));
 #else
-    real td = L.amp * sg_clamped_cosine_cheap(r3_dot(f.n, L.axis), L.lam);
+        real td = L.amp * sg_clamped_cosine_cheap(r3_dot(f.n, L.axis), L.lam);
 #endif
-    *sum_d = r3_add(*sum_d, r3(td * c.x, td * c.y, td * c.z));
+        *sum_d = r3_add(*sum_d, r3(td * c.x, td * c.y, td * c.z));
+    }
 #if HAVE_GLOSSY_RECEIVERS
+    if (!need_s) return;
 #if GLOSSY_METHOD == 0
     real ts = L.amp * sg_glossy_ndf(f, L.axis, L.lam, sg_integral_from(e, E));
 #else
@@ -71,7 +80,9 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
     real3 x = r3_load(i, npix, position);
     sg_frame f = sg_make_receiver(r3_load(i, npix, normal), r3_load(i, npix, view), m.alpha, m.separable);
     real3 sum_d = r3(0.0f, 0.0f, 0.0f), sum_s = sum_d;
-    for (int k = 0; k < nvsgl; ++k) {
+    /* the sums the store keeps (kd, ks >= 0: a lane with both 0, a miss among them, stores +0 anyway) */
+    int need_d = RANY(m.kd.x + m.kd.y + m.kd.z > 0.0f), need_s = RANY(m.ks.x + m.ks.y + m.ks.z > 0.0f);
+    for (int k = 0; k < nvsgl * (need_d | need_s); ++k) {
         __global const float4 *v = vsgl + VSGL_STRIDE * k;
         float4 g = v[0];
         sg_position pos = sg_position_of(g.xyz, g.w, x);
@@ -84,12 +95,12 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
 #else
             real clip = 1.0f;
 #endif
-            shade_lobe(pos, ld, cd, clip, f, &sum_d, &sum_s);
+            shade_lobe(pos, ld, cd, clip, f, need_d, need_s, &sum_d, &sum_s);
         }
 #endif
 #if HAVE_SPECULAR_LOBES
         float3 cs = v[4].xyz;
-        if (cs.x + cs.y + cs.z > 0.0f) shade_lobe(pos, v[3], cs, 1.0f, f, &sum_d, &sum_s);
+        if (cs.x + cs.y + cs.z > 0.0f) shade_lobe(pos, v[3], cs, 1.0f, f, need_d, need_s, &sum_d, &sum_s);
 #endif
     }
     /* Radiance beyond FLT_MAX saturates there (sums of non-negative terms reach +inf at worst,

@@ -22,6 +22,8 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
     real_material m = load_materials(materials, material, i);
     real3 x = r3_load(i, npix, position), n = r3_load(i, npix, normal), wo = r3_load(i, npix, view);
     real3 sum_d = r3(0.0f, 0.0f, 0.0f), sum_s = sum_d;
+    /* the receiver's glossy term only where some lane's k_s keeps it (as sg_shade) */
+    int need_s = RANY(m.ks.x + m.ks.y + m.ks.z > 0.0f);
     for (int p = p0; p < p1; ++p) {
         __global const float4 *v = vpl + VPL_STRIDE * p;
         float3 pd = v[3].xyz, ps = v[4].xyz;
@@ -44,8 +46,10 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
         real3 e = r3(pd.x * ed + ps.x * es, pd.y * ed + ps.y * es, pd.z * ed + ps.z * es);
         sum_d = r3_add(sum_d, r3(e.x * M_1_PI_F, e.y * M_1_PI_F, e.z * M_1_PI_F));
 #if HAVE_GLOSSY_RECEIVERS
-        real fr = ggx_specular(n, w, wo, m.alpha, m.separable);
-        sum_s = r3_add(sum_s, r3(e.x * fr, e.y * fr, e.z * fr));
+        if (need_s) {
+            real fr = ggx_specular(n, w, wo, m.alpha, m.separable);
+            sum_s = r3_add(sum_s, r3(e.x * fr, e.y * fr, e.z * fr));
+        }
 #endif
     }
     real ok = pm_select((real)0.0f, (real)1.0f, m.valid);

@@ -87,7 +87,8 @@ def _unit(a):
 
 def _inputs(seed, hard):
     """VSGLs and receivers; `hard` adds zero variance, zero sharpness, a sharpness of 2^30,
-    lobes switched off, receivers at VSGL means, grazing views and roughness 0 and 1."""
+    lobes switched off, receivers at VSGL means, grazing views, roughness 0 and 1, and receivers
+    without a diffuse or a glossy term."""
     rng = np.random.default_rng(seed)
     K, N = 24, 512
     mean = rng.uniform(-1, 1, (K, 3))
@@ -109,7 +110,11 @@ def _inputs(seed, hard):
         rough[:16], rough[16:32] = 0.0, 1.0
     vs = VSGLSet(mean, var, {"axis": _unit(rng.normal(size=(K, 3))), "sharpness": lam_d, "intensity": cd},
                  {"axis": _unit(rng.normal(size=(K, 3))), "sharpness": lam_s, "intensity": cs})
-    return vs, x, n, v, rng.uniform(0, 1, (N, 3)), rng.uniform(0, 1, (N, 3)), rough
+    kd, ks = rng.uniform(0, 1, (N, 3)), rng.uniform(0, 1, (N, 3))
+    if hard:   # receivers without a diffuse or a glossy term: whole VW = 16 groups (the kernel
+        # skips that term there) and single pixels (it does not; numpy_shade skips per pixel)
+        kd[32:64], ks[64:96], kd[100], ks[101] = 0, 0, 0, 0
+    return vs, x, n, v, kd, ks, rough
 
 
 # float32 rounding (2^-24 ~ 6e-8) differs between the two (FMA contraction on the device, scipy's

@@ -10,12 +10,15 @@ generation (VSGLs/s), VSGL shading and the VPL gather (pixel-light pairs/s), dir
   Shading flops are counted from the kernel source (`OpCounter`, `shading_op_counts`): one per arithmetic
   operator (+ - * /, unary minus, compound assignment, ?:) or built-in call, after
   constant folding, every branchless path counted (but not the rare-case bodies of
-  `if (RANY(mask))`, common.h); pmath.h's pm_* names count as the one built-in each stands for;
+  `if (RANY(mask))`, common.h), and every pair at the full path's count even where sg_shade
+  skips terms that are exactly zero for all VW lanes; pmath.h's pm_* names count as the one
+  built-in each stands for;
   comparisons and logic are listed apart and
   not counted. The theoretical peak (cores x clock x lanes x 2 x FMA ports) is reported beside it.
 - ``vsgl_vs_vpl_cost``: VSGL shading time / VPL gather time at equal light count.
-- ``opencl_vs_numpy``: `numpy_shade` (vectorised numpy float32, the same math) time / OpenCL
-  shading time, same inputs, same process.
+- ``opencl_vs_numpy``: `numpy_shade` (vectorised numpy float32, the same math, each term only
+  for the pixels whose rho_d or k_s keeps it, as the kernel skips it per VW-pixel group) time /
+  OpenCL shading time, same inputs, same process.
 - ``mip_vs_copy_bandwidth``: the mip reduction's bytes/s / a device copy kernel's bytes/s on the
   same number of bytes; the pyramid's bytes are the least it must move (`Pipeline.mip_bytes`:
   level 0 read once, every coarser level written once).
@@ -284,9 +287,11 @@ class _Body:
         if tok == "if":   # branchless assumption: the condition and every branch are counted
             self.take()
             self.take("(")
-            rare = self.peek() == "RANY"   # if (RANY(mask)): a rare-case path (common.h), not counted
+            # if (RANY(mask)): a rare-case path (common.h), not counted; if (!RANY(mask)) return;: a
+            # skip of work that is exactly zero (sg_shading.cl), which the count keeps
+            rare = self.peek() == "RANY"
             n = self.expr()[0]
-            if rare:
+            if "RANY" in n:
                 n["logic"] += n.pop("RANY")
             self.take(")")
             body = self.statement()
@@ -907,6 +912,26 @@ def _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs, clamped_emission)
         lo = np.where(lam <= 0.5, lo_t, e * (ex - e) / np.maximum(lam, _FLT_MIN))
         return 2 * (lo + (up - lo) * fz)
 
+    def diffuse(amp, lam, ax, Nn, *_):                    # §5.3c accurate diffuse
+        return amp * psi_accurate(dot(Nn, ax), lam)
+
+    def glossy(amp, lam, ax, Nn, e1, e2, wz, wxy, at2, rr, lam_r):   # §5.4c NDF filtering (sg.h sg_glossy_ndf)
+        inv_s1 = 2 * lam / (2 * at2 * lam + 1)
+        l2 = lam * wz * wz
+        inv_s2 = 2 * l2 / (2 * at2 * l2 + 1)
+        A1, A2 = 1 / (1 + inv_s1), 1 / (1 + inv_s2)
+        L1, L2, L3 = dot(ax, e1), dot(ax, e2), dot(ax, Nn)
+        h = normalize_or((wxy + L1, L2, wz + L3), (f(0.0), f(0.0), f(1.0)))
+        q = h[0] * h[0] / A1 + h[1] * h[1] / A2 + h[2] * h[2]
+        D = 1 / (f(math.pi) * np.sqrt(A1 * A2) * q * q)
+        pdf = D / (4 * np.sqrt(A1 * wxy * wxy + wz * wz))
+        qv = tuple(rr[i] * lam_r + ax[i] * lam for i in range(3))
+        ql = np.sqrt(dot(qv, qv))
+        vis = vmf_fraction(dot(Nn, qv) / np.maximum(ql, _FLT_MIN), ql)
+        integral = f(4 * math.pi) * e_over_x(-2 * lam)
+        ts = amp * np.minimum(integral * pdf * vis, _FLT_MAX)
+        return ts
+
     emission = _numpy_emission(rec[:, 1, 3]) if clamped_emission else None
     for p0 in range(0, N, max(1, chunk_pairs // K)):
         p1 = min(N, p0 + max(1, chunk_pairs // K))
@@ -930,6 +955,14 @@ def _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs, clamped_emission)
         lam_r = np.minimum((1 - a2) / (2 * a2), lmax)
         sum_d = np.zeros((p1 - p0, 3), f)
         sum_s = np.zeros((p1 - p0, 3), f)
+        # each term only for the pixels whose store keeps it (rho_d, k_s not all 0), as the kernel
+        # skips it for a VW-pixel group: row subsets of the per-pixel (P, 1) and pair (P, K) arrays
+        need = [np.flatnonzero(a[p0:p1].sum(1) > 0) for a in (kd, ks)]
+        need = [None if len(r) == p1 - p0 else r for r in need]
+
+        def sub(r, *arrays):   # rows r of each (P, .) array, or of each of a tuple's
+            return tuple(tuple(b[r] for b in a) if isinstance(a, tuple) else a[r] for a in arrays)
+
         for j in (1, 3):                                  # diffuse lobe, specular lobe
             c = rec[:, j + 1, :3]
             act = np.flatnonzero(c.sum(1) > 0)
@@ -960,24 +993,11 @@ def _numpy_shade(records, x, n, v, kd, ks, alpha, chunk_pairs, clamped_emission)
                 kappa, ratio, le = (a[act][None, :] for a in emission)
                 z = -dot(xv, xp)
                 amp = amp * (ratio * psi_accurate(z, kappa) * np.exp(le * (1 - z)))
-            td = amp * psi_accurate(dot(Nn, ax), lam)
-            sum_d += td @ c[act]
-            # §5.4c glossy by NDF filtering (sg.h sg_glossy_ndf)
-            inv_s1 = 2 * lam / (2 * at2 * lam + 1)
-            l2 = lam * wz * wz
-            inv_s2 = 2 * l2 / (2 * at2 * l2 + 1)
-            A1, A2 = 1 / (1 + inv_s1), 1 / (1 + inv_s2)
-            L1, L2, L3 = dot(ax, e1), dot(ax, e2), dot(ax, Nn)
-            h = normalize_or((wxy + L1, L2, wz + L3), (f(0.0), f(0.0), f(1.0)))
-            q = h[0] * h[0] / A1 + h[1] * h[1] / A2 + h[2] * h[2]
-            D = 1 / (f(math.pi) * np.sqrt(A1 * A2) * q * q)
-            pdf = D / (4 * np.sqrt(A1 * wxy * wxy + wz * wz))
-            qv = tuple(rr[i] * lam_r + ax[i] * lam for i in range(3))
-            ql = np.sqrt(dot(qv, qv))
-            vis = vmf_fraction(dot(Nn, qv) / np.maximum(ql, _FLT_MIN), ql)
-            integral = f(4 * math.pi) * e_over_x(-2 * lam)
-            ts = amp * np.minimum(integral * pdf * vis, _FLT_MAX)
-            sum_s += ts @ c[act]
+            for r, out, term in ((need[0], sum_d, diffuse), (need[1], sum_s, glossy)):
+                if r is None:
+                    out += term(amp, lam, ax, Nn, e1, e2, wz, wxy, at2, rr, lam_r) @ c[act]
+                elif len(r):
+                    out[r] += term(*sub(r, amp, lam, ax, Nn, e1, e2, wz, wxy, at2, rr, lam_r)) @ c[act]
         out_d[p0:p1] = kd[p0:p1] * sum_d
         out_s[p0:p1] = ks[p0:p1] * sum_s
     return out_d, out_s
@@ -1585,7 +1605,9 @@ def table(res: dict) -> str:
               f"({best['form']}, VW {best['vw']}, {best['chains']} chains)" +
           (f" = {pk['fma_probe_vs_peak']:.2f} of the peak" if pk.get("fma_probe_vs_peak") else "") + ".",
           f"Shading: {st['sg_shading']['gflops']:.2f} GFLOP/s at {res['flops']['per_pair']} flops per pixel-VSGL pair "
-          f"(both lobes; {res['flops']['per_lobe']} per lobe), counted from the source.", "",
+          f"(both lobes; {res['flops']['per_lobe']} per lobe), counted from the source: the full path, also for the "
+          f"pairs where the kernel skips terms that are exactly zero (a lobe underflowed in all VW lanes, a BRDF term "
+          f"whose coefficient is 0 in all of them), so this is full-path-equivalent throughput.", "",
           "## Stages", "", "| stage | time (ms) | throughput |", "| --- | ---: | ---: |",
           f"| mip reduction (mip_reduce) | {st['mip_reduce']['ms']:.3f} | {_si(st['mip_reduce']['texels_per_s'], 'texels/s')}, "
           f"{st['mip_reduce']['gb_per_s']:.2f} GB/s |",
