@@ -1113,10 +1113,7 @@ class Pipeline:
         baseline at the VSGL count."""
         from .pyramid import VPLs, pack_vpls
 
-        rec = pack_vpls(self.rsms)
-        sep = self.scene.material_arrays()["separable"]
-        mats = np.concatenate([r.material.reshape(-1) for r in self.rsms])
-        rec[:, 2, 3] = np.where(mats >= 0, sep[np.maximum(mats, 0)], 0)
+        rec = pack_vpls(self.rsms, self.scene)
         lit = np.flatnonzero(rec[:, 3, :3].sum(1) + rec[:, 4, :3].sum(1) > 0)
         pick = lit[np.linspace(0, len(lit) - 1, min(count, len(lit))).astype(int)]
         v = self.vpls

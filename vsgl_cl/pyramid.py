@@ -27,30 +27,37 @@ class VPLs:
     records: np.ndarray = None  # (count, 5, 4) float32 host copy of the records
 
 
-def pack_vpls(rsms) -> np.ndarray:
-    """(F*N*N*5, 4) float32 records (y, A_p) (n, alpha) (w_l, separable) (P_d, 0) (P_s, 0).
-    alpha = roughness^2 (the kernel floors it at ALPHA_MIN); separable is set by the caller."""
-    recs = []
-    for r in rsms:
-        n = r.resolution * r.resolution
-        rec = np.zeros((n, VPL_STRIDE, 4), np.float32)
-        rec[:, 0, :3], rec[:, 0, 3] = r.position.reshape(n, 3), r.footprint.reshape(n)
-        rec[:, 1, :3], rec[:, 1, 3] = r.normal.reshape(n, 3), r.roughness.reshape(n) ** 2
-        rec[:, 2, :3] = r.to_light.reshape(n, 3)
-        rec[:, 3, :3], rec[:, 4, :3] = r.flux_diffuse.reshape(n, 3), r.flux_specular.reshape(n, 3)
-        recs.append(rec)
-    return np.concatenate(recs)
+def pack_vpls(rsms, scene) -> np.ndarray:
+    """(F*N*N, 5, 4) float32 records (y, A_p) (n, alpha) (w_l, separable) (P_d, 0) (P_s, 0).
+    alpha = roughness^2 (the kernel floors it at ALPHA_MIN); separable: the texel material's Smith
+    form (scene.materials), 0 for an empty texel.
+
+    Filled one component at a time from the RSMs' (3, n) planes (raycast keeps its fields as views
+    of them): a copy of (n, 3) rows into the records runs numpy's inner loop over 3 values, ~4x
+    slower (~1 ms a 128^2 face instead of ~0.25 ms)."""
+    sizes = [r.resolution * r.resolution for r in rsms]
+    recs = np.zeros((sum(sizes), VPL_STRIDE, 4), np.float32)
+    a = 0
+    for r, n in zip(rsms, sizes):
+        rec = recs[a:a + n]
+        a += n
+        for k, field in ((0, r.position), (1, r.normal), (2, r.to_light), (3, r.flux_diffuse), (4, r.flux_specular)):
+            planes = field.reshape(n, 3).T
+            for j in range(3):
+                rec[:, k, j] = planes[j]
+        rec[:, 0, 3], rec[:, 1, 3] = r.footprint.reshape(n), r.roughness.reshape(n) ** 2
+    sep = np.array([m.smith == "separable" for m in scene.materials] + [False], np.float32)   # -1 (empty): 0
+    mats = np.concatenate([r.material.reshape(-1) for r in rsms]).astype(np.intp)
+    recs[:, 2, 3] = np.take(sep, mats, mode="wrap")
+    return recs
 
 
 def upload_vpls(rt, scene, rsms, footprint: bool = True) -> VPLs:
     """All faces' VPL records on the device. footprint=False zeroes A_p: the VPL gather then sums
     raw point lights (1/d^2, singular at d = 0) and the moments get no footprint variance."""
-    recs = pack_vpls(rsms)
+    recs = pack_vpls(rsms, scene)
     if not footprint:
         recs[:, 0, 3] = 0.0
-    sep = scene.material_arrays()["separable"]
-    mats = np.concatenate([r.material.reshape(-1) for r in rsms])
-    recs[:, 2, 3] = np.where(mats >= 0, sep[np.maximum(mats, 0)], 0)
     origins = np.zeros((len(rsms), 4), np.float32)
     origins[:, :3] = [r.moment_origin for r in rsms]
     faces = []
