@@ -195,7 +195,7 @@ def _bench(a) -> int:
         print(kernel_bench.table(res))
         if a.json:
             kernel_bench.write_json(a.json, res)
-            print(f"wrote {a.json}")
+            print(f"wrote {a.json}", file=sys.stderr)   # stdout is the table alone (> bench/results/...md)
     return 0
 
 
