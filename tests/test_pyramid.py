@@ -106,3 +106,36 @@ def test_moment_lanes_equal_one_texel_per_work_item(n, faces):
         got[vw] = rt.read(pyr.buffer, (faces, pyr.face_stride, pyr.stride, 4))
     assert np.isfinite(got[1]).all()
     np.testing.assert_array_equal(got[16].view(np.uint32), got[1].view(np.uint32))
+
+
+def test_vpl_records_are_the_rsm_fields_whatever_their_layout():
+    """pack_vpls copies each texel's fields into its record (rsm_mip.cl layout) the same from
+    raycast's plane-backed views and from contiguous (N, N, 3) rows (an RSM a user built)."""
+    import dataclasses
+
+    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS["point"]), 16)
+    try:
+        scene = r.scene
+        rows = [dataclasses.replace(x, **{f: np.ascontiguousarray(getattr(x, f)) for f in
+                                          ("position", "normal", "to_light", "flux_diffuse", "flux_specular")})
+                for x in rsms]
+        assert not rsms[0].position.flags.c_contiguous and rows[0].position.flags.c_contiguous
+        sep = np.array([m.smith == "separable" for m in scene.materials], np.float32)
+        f0 = next(k for k, x in enumerate(rsms) if np.any(sep[x.material] > 0))
+        empty = rsms[f0].material.copy().reshape(-1)
+        gone = np.flatnonzero(sep[empty] > 0)[:3]
+        empty[gone] = -1   # empty texels where the material was separable (the room is closed)
+        rsms[f0], rows[f0] = (dataclasses.replace(x, material=empty.reshape(16, 16)) for x in (rsms[f0], rows[f0]))
+        got, want = pyramid.pack_vpls(rsms, scene), pyramid.pack_vpls(rows, scene)
+        np.testing.assert_array_equal(got, want)
+        n = 16 * 16
+        for k, f in enumerate(("position", "normal", "to_light", "flux_diffuse", "flux_specular")):
+            np.testing.assert_array_equal(got[:n, (0, 1, 2, 3, 4)[k], :3], getattr(rsms[0], f).reshape(n, 3))
+        np.testing.assert_array_equal(got[:n, 0, 3], rsms[0].footprint.reshape(n))
+        np.testing.assert_array_equal(got[:n, 1, 3], rsms[0].roughness.reshape(n) ** 2)
+        mat = np.concatenate([x.material.reshape(-1) for x in rsms])
+        np.testing.assert_array_equal(got[:, 2, 3], np.where(mat >= 0, sep[np.maximum(mat, 0)], 0))
+        assert set(got[:, 2, 3]) == {0.0, 1.0} and len(gone) == 3 and np.all(got[f0 * n + gone, 2, 3] == 0)
+        assert np.all(got[:, 3:, 3] == 0)
+    finally:
+        r.close()
