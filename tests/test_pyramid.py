@@ -130,7 +130,7 @@ def test_vpl_records_are_the_rsm_fields_whatever_their_layout():
         np.testing.assert_array_equal(got, want)
         n = 16 * 16
         for k, f in enumerate(("position", "normal", "to_light", "flux_diffuse", "flux_specular")):
-            np.testing.assert_array_equal(got[:n, (0, 1, 2, 3, 4)[k], :3], getattr(rsms[0], f).reshape(n, 3))
+            np.testing.assert_array_equal(got[:n, k, :3], getattr(rsms[0], f).reshape(n, 3))
         np.testing.assert_array_equal(got[:n, 0, 3], rsms[0].footprint.reshape(n))
         np.testing.assert_array_equal(got[:n, 1, 3], rsms[0].roughness.reshape(n) ** 2)
         mat = np.concatenate([x.material.reshape(-1) for x in rsms])
