@@ -23,6 +23,16 @@
 #define SG_VARIANCE_MIN 1e-30f
 /* sqrt(FLT_MIN) = 2^-63: a floor whose square is still a normal float. */
 #define SG_SQRT_FLT_MIN 1.0842021724855044e-19f
+/* Psi's Gaussians, erfc(t), L and f carry the factor 2^64 (sg_psi): its small terms (e^-lam /
+   lam^2 near FLT_MIN, erfc(t z) for t z ~ 9) stay normal floats, where unscaled they were
+   subnormal, and every AVX-512 instruction touching one took a microcode assist (SG shading of
+   cornell_glossy ran 1.08-1.10x faster with the scaling). Scaling by a power of two is exact, so
+   wherever no subnormal occurred the result is the same to the bit; where one did, it is more
+   accurate (one rounding instead of the subnormal grid's). */
+#define SG_PSI_SCALE 18446744073709551616.0f          /* 2^64 */
+#define SG_PSI_UNSCALE 5.421010862427522e-20f         /* 2^-64 */
+/* Above this sharpness L < 2^-26 U: U - L rounds to U, so L (scaled) is not unscaled there. */
+#define SG_PSI_L_NEGLIGIBLE 16.0f
 /* Diffuse VPL lobe: the L2-optimal vMF fit of cos/pi (§2.4) and its Banerjee axis length. */
 #define SG_LAMBERT_SHARPNESS 2.292504f
 #define SG_LAMBERT_AXIS_LENGTH 0.5749255544f
@@ -117,25 +127,27 @@ INLINE real vmf_hemisphere_fraction(real z, real lam) {
     return (e - pm_expm1_from(-lam, e) * sg_hemi_factor(z, lam)) / (1.0f + e);
 }
 
-/* U(lam) = (1/2pi) int G cos over the hemisphere with the axis at the pole, and L(lam), the same
-   with the axis at the antipode (§5.3c), from e = e^-lam, E = E(-lam) and il = 1/lam (read only
-   above SG_TAYLOR_SWITCH), which the caller shares. */
+/* U(lam) = (1/2pi) int G cos over the hemisphere with the axis at the pole, and L(lam) 2^64, the
+   same with the axis at the antipode (§5.3c; SG_PSI_SCALE), from e = e^-lam, E = E(-lam) and
+   il = 1/lam (read only above SG_TAYLOR_SWITCH), which the caller shares. */
 INLINE void sg_cosine_bounds(real lam, real e, real E, real il, real *up, real *lo) {
+    real es = e * SG_PSI_SCALE;
     real l = lam;
     real tu = 0.5f + l * (-1.0f / 6.0f + l * (1.0f / 24.0f + l * (-1.0f / 120.0f + l * (1.0f / 720.0f
               + l * (-1.0f / 5040.0f + l * (1.0f / 40320.0f + l * (-1.0f / 362880.0f)))))));
-    real tl = e * (0.5f + l * (-1.0f / 3.0f + l * (1.0f / 8.0f + l * (-1.0f / 30.0f + l * (1.0f / 144.0f
+    real tl = es * (0.5f + l * (-1.0f / 3.0f + l * (1.0f / 8.0f + l * (-1.0f / 30.0f + l * (1.0f / 144.0f
               + l * (-1.0f / 840.0f + l * (1.0f / 5760.0f + l * (-1.0f / 45360.0f + l * (1.0f / 403200.0f)))))))));
     rmask taylor = lam <= SG_TAYLOR_SWITCH;
     *up = pm_select((1.0f - E) * il, tu, taylor);
-    *lo = pm_select(e * (E - e) * il, tl, taylor);
+    *lo = pm_select(es * (E - e) * il, tl, taylor);
 }
 
 /* Psi(z, lam) = (1/pi) int G(w; xi, lam) max(n.w, 0) dw with z = n.xi, the accurate form of
    Tokuyoshi et al. 2024 (§5.3c): 2 [L + (U - L) f(z, lam)]. Its factors that depend on lam alone
    (sg_psi_of) are kept apart, so a lobe of fixed sharpness pays only the z part (sg_psi_at);
-   g = e^{-t^2} is erfc(t)'s Gaussian, shared with sg_psi_at. */
-typedef struct { real t, g, erfc_t, inv_t, up, lo; } sg_psi;
+   g = e^{-t^2} is erfc(t)'s Gaussian, shared with sg_psi_at. g, erfc_t and lo carry SG_PSI_SCALE,
+   du = U - L does not. */
+typedef struct { real t, g, erfc_t, inv_t, du, lo; } sg_psi;
 
 /* From el = e^-lam and El = E(-lam), which a caller may share (sg_integral_from). */
 INLINE sg_psi sg_psi_from(real lam, real el, real El) {
@@ -147,10 +159,13 @@ INLINE sg_psi sg_psi_from(real lam, real el, real El) {
        E/lam^2 would overflow, t < 1e-4 and the t -> 0 branch is taken whatever l is. */
     real l = pm_max(lam, 1e-18f), il = 1.0f / l;
     p.t = sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
-    p.g = pm_exp_neg(-(p.t * p.t));
-    p.erfc_t = pm_erfc_from(p.t, p.g);
+    p.g = pm_exp_neg(-(p.t * p.t)) * SG_PSI_SCALE;
+    p.erfc_t = pm_erfc_scaled(p.t, p.g, SG_PSI_SCALE);
     p.inv_t = 1.0f / (2.0f * sqrt(M_PI_F) * pm_max(p.t, FLT_MIN));
-    sg_cosine_bounds(lam, el, El, il, &p.up, &p.lo);   /* il = 1/lam there: lam > 0.5 */
+    real up;
+    sg_cosine_bounds(lam, el, El, il, &up, &p.lo);   /* il = 1/lam there: lam > 0.5 */
+    /* L unscaled only where it is not negligible (there it is a normal float) */
+    p.du = up - pm_select(p.lo, (real)0.0f, lam > SG_PSI_L_NEGLIGIBLE) * SG_PSI_UNSCALE;
     return p;
 }
 
@@ -159,15 +174,29 @@ INLINE sg_psi sg_psi_of(real lam) {
     return sg_psi_from(lam, e, sg_expm1_over_x_from(-lam, e));
 }
 
-INLINE real sg_psi_at(sg_psi p, real z) {
+/* Psi 2^64 (SG_PSI_SCALE); sg_scaled_product takes it back with an amplitude. */
+INLINE real sg_psi_at_scaled(sg_psi p, real z) {
     z = pm_clamp(z, -1.0f, 1.0f);
     /* one Gaussian gz = e^{-t^2 z^2}, shared by erfc(-t z) and the term gz (e^a - 1), a = t^2 (z^2 - 1)
-       <= 0, which is g - gz where |a| >= ln 2 (e^a <= 1/2: no cancellation) and gz expm1(a) inside */
-    real t = p.t, tz = t * z, gz = pm_exp_neg(-(tz * tz)), a = t * t * (z * z - 1.0f);
+       <= 0, which is g - gz where |a| >= ln 2 (e^a <= 1/2: no cancellation) and gz expm1(a) inside;
+       gz, m and f carry SG_PSI_SCALE */
+    real t = p.t, tz = t * z, gz = pm_exp_neg(-(tz * tz)) * SG_PSI_SCALE, a = t * t * (z * z - 1.0f);
     real m = pm_select(p.g - gz, gz * pm_expm1_small(a), a > -PM_EXPM1_SERIES_MAX);
-    real f = 0.5f * (z * pm_erfc_from(-tz, gz) + p.erfc_t) - m * p.inv_t;
-    f = pm_select(pm_clamp(f, 0.0f, 1.0f), 0.5f * (1.0f + z), t < SG_TINY_T);
-    return 2.0f * (p.lo + (p.up - p.lo) * f);
+    real f = 0.5f * (z * pm_erfc_scaled(-tz, gz, SG_PSI_SCALE) + p.erfc_t) - m * p.inv_t;
+    f = pm_select(pm_clamp(f, 0.0f, SG_PSI_SCALE), (0.5f * (1.0f + z)) * SG_PSI_SCALE, t < SG_TINY_T);
+    return 2.0f * (p.lo + p.du * f);
+}
+
+INLINE real sg_psi_at(sg_psi p, real z) {
+    return sg_psi_at_scaled(p, z) * SG_PSI_UNSCALE;
+}
+
+/* amp x v 2^-64 for v carrying SG_PSI_SCALE, in the order that keeps every intermediate a normal
+   float when the result is one: amp 2^-64 first for amp > 1, amp v first otherwise. Equal to the
+   unscaled product to the bit wherever that has no subnormal intermediate. */
+INLINE real sg_scaled_product(real amp, real v) {
+    rmask big = amp > 1.0f;
+    return ((amp * pm_select((real)1.0f, (real)SG_PSI_UNSCALE, big)) * v) * pm_select((real)SG_PSI_UNSCALE, (real)1.0f, big);
 }
 
 INLINE real sg_clamped_cosine_accurate(real z, real lam) {
@@ -240,7 +269,8 @@ INLINE sg_emission sg_emission_of(real lam_v) {
 }
 
 INLINE real sg_emission_at(sg_emission e, real z) {
-    return e.ratio * sg_psi_at(e.psi, z) * pm_exp(e.lam_v * (1.0f - z));   /* e^(2 lam_v) <= 98 */
+    /* ratio <= 1.4 and e^(2 lam_v) <= 98: the product stays below 2^72 before the unscaling */
+    return e.ratio * sg_psi_at_scaled(e.psi, z) * pm_exp(e.lam_v * (1.0f - z)) * SG_PSI_UNSCALE;
 }
 
 /* ---------------------------------------------------------------------------------------- */

@@ -21,7 +21,7 @@
 #endif
 
 #define VSGL_STRIDE 5
-#define EMISSION_STRIDE 2   /* float4 per VSGL: (t, erfc t, inv_t, up) (lo, ratio, lam_v, g) */
+#define EMISSION_STRIDE 2   /* float4 per VSGL: (t, erfc t, inv_t, U - L) (L, ratio, lam_v, g), sg.h sg_psi */
 
 /* One lobe's contribution per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3),
    glossy += amp L_s/C_in (x k_s later, §5.4). `pos`: the VSGL's positional part, shared by its
@@ -39,7 +39,7 @@ INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_fr
     real e = pm_exp_neg(-L.lam), E = sg_expm1_over_x_from(-L.lam, e);
     if (need_d) {
 #if DIFFUSE_METHOD == 0
-        real td = L.amp * sg_psi_at(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis));
+        real td = sg_scaled_product(L.amp, sg_psi_at_scaled(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis)));
 #else
         real td = L.amp * sg_clamped_cosine_cheap(r3_dot(f.n, L.axis), L.lam);
 #endif
@@ -65,7 +65,7 @@ INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_fr
 INLINE sg_emission load_emission(__global const float4 *p) {
     float4 a = p[0], b = p[1];
     sg_emission e;
-    e.psi.t = a.x; e.psi.erfc_t = a.y; e.psi.inv_t = a.z; e.psi.up = a.w;
+    e.psi.t = a.x; e.psi.erfc_t = a.y; e.psi.inv_t = a.z; e.psi.du = a.w;
     e.psi.lo = b.x; e.ratio = b.y; e.lam_v = b.z; e.psi.g = b.w;
     return e;
 }
@@ -121,7 +121,7 @@ __kernel void sg_emission_prepare(int nvsgl, __global const float4 *vsgl, __glob
     int k = get_global_id(0);
     if (k >= nvsgl) return;
     sg_emission e = sg_emission_of(vsgl[VSGL_STRIDE * k + 1].w);
-    out[EMISSION_STRIDE * k] = (float4)(e.psi.t, e.psi.erfc_t, e.psi.inv_t, e.psi.up);
+    out[EMISSION_STRIDE * k] = (float4)(e.psi.t, e.psi.erfc_t, e.psi.inv_t, e.psi.du);
     out[EMISSION_STRIDE * k + 1] = (float4)(e.psi.lo, e.ratio, e.lam_v, e.psi.g);
 }
 #endif

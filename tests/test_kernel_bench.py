@@ -53,9 +53,11 @@ def test_op_count_per_pair_is_two_lobes_plus_lobe_tests(counts):
     #              + 2 x (amp * 1 + (t * c) 3 + r3_add 3) + the fmin capping the glossy term at FLT_MAX
     #              + sg_integral_from(e, E) 3 (2 pi (1 + e) E): e^-lam and E(-lam), which sg_psi_of
     #              computes, are shared with the glossy term's sg_integral
+    #              - 1: Psi is sg_psi_at_scaled, sg_psi_at without its 2^-64 (sg.h SG_PSI_SCALE)
+    #              + 4: sg_scaled_product (3 mul, 2 select) in place of amp * Psi
     assert f["sg_clamped_cosine_accurate"] == f["sg_psi_of"] + f["sg_psi_at"]
     assert f["shade_lobe"] == (1 + f["sg_incoming_lobe"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"]
-                               + 2 * 7 + 1 + 3)
+                               + 2 * 7 + 1 + 3 - 1 + 4)
 
 
 def test_op_counter_folds_constants_and_skips_integer_arithmetic():
