@@ -40,8 +40,8 @@ def test_embreex_reads_broadcast_and_strided_rays():
 
 
 def _flat(tilted=False, off=0.0):
-    """Flat quads only (every shading normal is the geometric one: the 12-plane table), or with
-    each triangle's three equal corner normals tilted away from it (the 15-plane table)."""
+    """Flat quads only (every shading normal is the geometric one: the "flat_ng" tables), or with
+    each triangle's three equal corner normals tilted away from it ("flat")."""
     c = lambda *p: [x + off for x in p]
     objs = [{"type": "quad", "origin": c(-1, 0, -1), "edge1": [0, 0, 2], "edge2": [2, 0, 0], "material": "white"},
             {"type": "quad", "origin": c(-1, 0, -1), "edge1": [2, 0, 0], "edge2": [0, 1.5, 0], "material": "white"}]
@@ -55,15 +55,15 @@ def _flat(tilted=False, off=0.0):
     return s
 
 
-@pytest.mark.parametrize("layout", [21, 15, 12])
+@pytest.mark.parametrize("layout", ["smooth", "flat", "flat_ng"])
 @pytest.mark.parametrize("off", [0.0, 1e4])
 def test_float32_surface_matches_float64_surface(off, layout):
     """Every per-triangle table layout of _surface32 (smooth normals; flat, tilted; flat = ng)
     gives the float64 surface() to a few float32 ulps, hits and misses alike."""
-    s = vsgl_cl.load_scene(_spheres(off)) if layout == 21 else _flat(layout == 15, off)
+    s = vsgl_cl.load_scene(_spheres(off)) if layout == "smooth" else _flat(layout == "flat", off)
     t = raycast.Tracer(s)
     try:
-        assert len(t._table32()) == layout
+        assert t._table32()[0] == layout
         o, d = raycast.camera_rays(s)
         hit, pos, ns, ng, mat = t.surface(o, d)
         hit32, pos32, ns32, ng32, mat32, cos, d32 = t._surface32(o, d)
@@ -77,7 +77,7 @@ def test_float32_surface_matches_float64_surface(off, layout):
         np.testing.assert_allclose(ns32.T[h], ns[h], rtol=0, atol=4e-7)
         np.testing.assert_allclose(ng32.T[h], ng[h], rtol=0, atol=4e-7)
         np.testing.assert_allclose(cos[h], np.abs(np.sum(ng[h] * d[h], axis=1)), rtol=0, atol=4e-7)
-        if layout == 15:   # the tilt is seen (the normals are not ng's), and on ng's side
+        if layout == "flat":   # the tilt is seen (the normals are not ng's), and on ng's side
             assert np.max(np.abs(ns32.T[h] - ng32.T[h])) > 0.1 and np.all(_dot_rows(ns32.T[h], ng32.T[h]) > 0)
     finally:
         t.close()

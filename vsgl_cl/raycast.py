@@ -28,7 +28,10 @@ class GBuffer:
     """What the camera sees. Missed pixels have material -1, zero normal and finite position.
 
     Positions are relative to `frame_origin` (the scene's bounds centre, float64): float32 keeps
-    full precision however far the scene lies from the world origin (VSGL_MATH.md §3.5, §7 #9)."""
+    full precision however far the scene lies from the world origin (VSGL_MATH.md §3.5, §7 #9).
+
+    render_gbuffer's (H, W, 3) fields are views of (3, H, W) planes, not C-contiguous: a.reshape(-1,
+    3) is still a view, and its .T the contiguous planes the device uploads take (any layout works)."""
     position: np.ndarray   # (H, W, 3) world position - frame_origin
     normal: np.ndarray     # (H, W, 3) unit shading normal, flipped toward the viewer
     geo_normal: np.ndarray  # (H, W, 3) unit geometric normal, same side as `normal`
@@ -43,7 +46,7 @@ class RSM:
 
     Texels that see nothing have zero flux, the light's position (or the ray origin for a
     directional light) as position, and -ray direction as normal, so every value is finite.
-    Positions are relative to `frame_origin`, as in GBuffer."""
+    Positions are relative to `frame_origin`, and the (N, N, 3) fields views of planes, as in GBuffer."""
     light: int              # index into scene.lights
     face: int               # 0 for spot/directional, 0..5 (+x, -x, +y, -y, +z, -z) for point lights
     projection: str         # "perspective" | "cube" | "orthographic"
@@ -223,36 +226,37 @@ class Tracer:
         Rays that missed get finite values of the last triangle: callers replace them.
 
         Differs from surface() by a few float32 ulps (positions: ulps of their distance to the
-        origin). float32 planes, one gather of 21 planes (15 when flat-shaded, see _table32),
-        position and shading normal in one (6, n) update: the 64 x 64 cornell_glossy G-buffer's
-        numpy time fell from ~0.65 to ~0.3 ms (Embree itself: ~0.45 ms)."""
+        origin). float32 planes from two gathers of per-triangle planes (_table32): the planes the
+        outputs are made in (so the outputs, views of them, keep nothing else alive) and the edges
+        and normal differences they are interpolated with, updated in place: the 64 x 64
+        cornell_glossy G-buffer's numpy time fell from ~0.65 to ~0.3 ms (Embree itself: ~0.45 ms)."""
         d32 = self._dirs32(dirs)
         t, prim, u, v = self._hits32(self._relative32(origins), d32)
         hit = prim >= 0
-        tab = self._table32()
+        kind, keep, tmp = self._table32()
         # intp indices and mode="wrap" (prim -1 takes the last triangle): np.take's default int32
         # conversion and bounds checks cost ~2x the gather itself (~0.1 ms a 64 x 64 call).
         p = prim.astype(np.intp)
-        g = np.take(tab, p, axis=1, mode="wrap")
+        g, e = np.take(keep, p, axis=1, mode="wrap"), np.take(tmp, p, axis=1, mode="wrap")
         d = _planes(d32)
-        if len(tab) <= 15:   # flat shading: ns per triangle, on ng's side already (12: ns = ng)
-            pos, ng, ns = g[0:3], g[9:12], g[12:15] if len(tab) == 15 else None
-            pos += np.multiply(u, g[3:6], out=g[3:6])   # in place: no (3, n) temporaries
-            pos += np.multiply(v, g[6:9], out=g[6:9])
-            c = _dot(ng, d)
-            side = _side(c > 0)
-            if ns is not None:
-                ns *= side
-        else:
+        if kind == "smooth":
             pn = g[0:6]      # v0 | n0 + u (e1 | n1 - n0) + v (e2 | n2 - n0)
-            pn += np.multiply(u, g[6:12], out=g[6:12])
-            pn += np.multiply(v, g[12:18], out=g[12:18])
-            pos, ns, ng = pn[0:3], pn[3:6], g[18:21]
+            pn += np.multiply(u, e[0:6], out=e[0:6])   # in place: no (6, n) temporaries
+            pn += np.multiply(v, e[6:12], out=e[6:12])
+            pos, ns, ng = pn[0:3], pn[3:6], g[6:9]
             ns /= np.maximum(np.sqrt(_dot(ns, ns)), np.float32(1e-30))
             # Shading normal on the geometric side first, then both toward the ray origin (two-sided).
             c = _dot(ng, d)
             side = _side(c > 0)
             ns *= _side(_dot(ns, ng) < 0) * side
+        else:   # flat shading: ns per triangle, on ng's side already ("flat_ng": ns is ng)
+            pos, ng, ns = g[0:3], g[3:6], g[6:9] if kind == "flat" else None
+            pos += np.multiply(u, e[0:3], out=e[0:3])
+            pos += np.multiply(v, e[3:6], out=e[3:6])
+            c = _dot(ng, d)
+            side = _side(c > 0)
+            if ns is not None:
+                ns *= side
         ng *= side
         if ns is None:
             ns = ng.copy()
@@ -267,27 +271,30 @@ class Tracer:
         return tab
 
     def _table32(self):
-        """float32 planes per triangle for _surface32, from the float64 values of _surface_table:
-        (21, T) v0 - origin, n0 | e1, n1 - n0 | e2, n2 - n0 | unit geometric normal ng; or, when
-        every triangle's three corner normals are equal (flat-shaded scenes, e.g. cornell_glossy),
-        (15, T) v0 - origin | e1 | e2 | ng | the unit shading normal flipped to ng's side, which
-        gathers 6 planes fewer and skips the per-ray normalisation (~0.05 ms a 64 x 64 call); and
-        (12, T) without the last three where that normal is ng in float32 (every shipped flat scene:
-        3 planes fewer, ~0.04 ms a 128 x 128 call)."""
+        """(kind, keep, tmp): float32 planes per triangle for _surface32, from the float64 values of
+        _surface_table, as two contiguous (k, T) tables: `keep`, the planes the outputs are built in,
+        and `tmp`, what they are interpolated with. kind "smooth": keep = v0 - origin | n0 | unit
+        geometric normal ng, tmp = e1 | n1 - n0 | e2 | n2 - n0. When every triangle's three corner
+        normals are equal (flat-shaded scenes, e.g. cornell_glossy), "flat": keep = v0 - origin | ng |
+        the unit shading normal flipped to ng's side, tmp = e1 | e2 (6 planes fewer, no per-ray
+        normalisation: ~0.05 ms a 64 x 64 call); and "flat_ng" where that normal is ng bit for bit
+        in float32 (every shipped flat scene): keep = v0 - origin | ng (~0.04 ms a 128 x 128 call)."""
         tab = self._tab32
         if tab is None:
             f = self._surface_table()
             v0 = f[0:3] - self.origin[:, None]
             n = self.scene.normals
+            f32 = lambda *a: np.ascontiguousarray(np.concatenate(a), np.float32)
             if np.array_equal(n[:, 1], n[:, 0]) and np.array_equal(n[:, 2], n[:, 0]):
                 ns = f[12:15] / np.maximum(np.sqrt(np.sum(f[12:15] ** 2, axis=0)), 1e-300)
                 ns *= np.where(np.sum(ns * f[9:12], axis=0) < 0, -1.0, 1.0)
-                tab = np.concatenate([v0, f[3:6], f[6:9], f[9:12], ns])
-                if np.array_equal(tab[9:12].astype(np.float32), ns.astype(np.float32)):
-                    tab = tab[:12]
+                same = np.array_equal(f32(f[9:12]).view(np.uint32), f32(ns).view(np.uint32))   # -0 != +0
+                tab = ("flat_ng", f32(v0, f[9:12]), f32(f[3:6], f[6:9])) if same else \
+                      ("flat", f32(v0, f[9:12], ns), f32(f[3:6], f[6:9]))
             else:
-                tab = np.concatenate([v0, f[12:15], f[3:6], f[15:18] - f[12:15], f[6:9], f[18:21] - f[12:15], f[9:12]])
-            tab = self._tab32 = np.ascontiguousarray(tab, np.float32)
+                tab = ("smooth", f32(v0, f[12:15], f[9:12]),
+                       f32(f[3:6], f[15:18] - f[12:15], f[6:9], f[18:21] - f[12:15]))
+            self._tab32 = tab
         return tab
 
     def _surface_table(self):
@@ -445,14 +452,14 @@ def spot_falloff(cos_theta, cutoff_deg, beam_deg):
 
 @functools.lru_cache(maxsize=64)
 def _spot_texels(direction, cutoff_deg, beam_deg, n):
-    """A spot light's float32 texel directions, solid angles and falloff x solid angle (N*N,),
-    read-only, cached per light frame and resolution like _texels (~0.2 ms a face at 64 x 64)."""
+    """A spot light's texel solid angles, falloff x solid angle (N*N,) and float32 directions (as
+    _texels), read-only, cached per light frame and resolution like _texels (~0.2 ms a face at 64 x 64)."""
     axis = np.asarray(direction, np.float64)
     t, b = onb(axis)
     d, dw, d32 = _perspective_texels(axis, t, b, math.tan(math.radians(cutoff_deg)), n)
     weight = spot_falloff(d @ axis, cutoff_deg, beam_deg) * dw
     weight.setflags(write=False)
-    return d32, dw, weight
+    return dw, weight, d32
 
 
 def render_rsms(scene: Scene, resolution: int, tracer: Tracer) -> list[RSM]:
@@ -460,7 +467,7 @@ def render_rsms(scene: Scene, resolution: int, tracer: Tracer) -> list[RSM]:
     out = []
     for i, light in enumerate(scene.lights):
         if isinstance(light, SpotLight):
-            d, dw, weight = _spot_texels(tuple(light.direction), light.cutoff_deg, light.beam_deg, resolution)
+            dw, weight, d = _spot_texels(tuple(light.direction), light.cutoff_deg, light.beam_deg, resolution)
             out.append(_trace_rsm(scene, tracer, i, 0, "perspective", np.broadcast_to(light.position, d.shape),
                                   d, light.intensity, weight, dw, light.position))
         elif isinstance(light, PointLight):
