@@ -3,8 +3,8 @@
    The pip PoCL 3.0-rc2 runs several built-ins far below its FMA rate (PLATFORM_NOTES.md; measured
    per built-in by `vsgl-cl bench kernels`), while x * a + b reaches the peak. The kernels call
    pm_exp, pm_exp_neg (x <= 0), pm_expm1, pm_expm1_from / pm_expm1_small (with e^x shared or for
-   |x| < ln 2), pm_erf, pm_erfc_from (with e^{-x^2} shared), pm_erfc_scaled (the same times a
-   power of two s, from e^{-x^2} s), pm_max, pm_min, pm_clamp and
+   |x| < ln 2), pm_erf, pm_erfc_scaled (erfc times a power of two s, from e^{-x^2} s shared),
+   pm_max, pm_min, pm_clamp and
    pm_select; the build option
    -DVSGL_PLAIN_MATH=<mask> (device.Runtime: all bits on CPUs, none on GPUs; env VSGL_PLAIN_MATH)
    maps each group to the plain form below or to the built-in:
@@ -117,8 +117,9 @@ PLAIN_EXPM1(real)
    for this file (weighted Chebyshev least squares on scipy's erfcx, coefficients rounded to
    float32 one at a time from the top, the rest refitted): relative error < 4.2e-7 in float32 plus
    6e-8 x^2 from the rounding of x^2 in e^{-x^2}. The Gaussian is a separate factor, so
-   plain_erfc_from takes g = e^{-x^2} from a caller that needs it too (sg_psi_at), and
-   plain_erfc_scaled gives erfc(x) s from g s (sg.h SG_PSI_SCALE: no subnormal tail).
+   plain_erfc_scaled takes g s = e^{-x^2} s from a caller that needs it too and gives erfc(x) s
+   (sg_psi_at: s = SG_PSI_SCALE, so the tail is no subnormal); plain_erfc_from is the same with
+   s = 1 (plain_erf's).
    erf: the odd Taylor series to x^15 on |x| < 1/2 (relative accuracy as erf -> 0), 1 - erfc(|x|)
    with the sign of x outside, which is exactly 1 from |x| >= 4 on (erfc(4) = 1.5e-8 < 2^-25, half
    an ulp below 1). Each of the two forms is evaluated only where some lane (ANY: of a VW-lane
@@ -197,14 +198,12 @@ PLAIN_ERF(real, any)
 #define pm_expm1_small plain_expm1_small
 #define pm_expm1_from plain_expm1_from
 #define pm_erf plain_erf
-#define pm_erfc_from plain_erfc_from
 #define pm_erfc_scaled plain_erfc_scaled
 #else   /* the built-ins ignore the shared factor (computed anyway where the caller uses it too) */
 #define pm_expm1 expm1
 #define pm_expm1_small expm1
 #define pm_expm1_from(x, ex) expm1(x)
 #define pm_erf erf
-#define pm_erfc_from(x, g) erfc(x)
 #define pm_erfc_scaled(x, g, s) (erfc(x) * (s))
 #endif
 

@@ -29,6 +29,8 @@ __kernel void probe_sg(int n, int op, __global const float *a, __global const fl
         case 5: r = vmf_sharpness_to_axis_length(x); break;
         case 6: r = vmf_axis_length_to_sharpness(x); break;
         case 8: r = sg_emission_at(sg_emission_of(y), x); break;
+        case 9: r = sg_scaled_product(x, y); break;   /* amp x, Psi 2^64 y (SG_PSI_SCALE) */
+        case 10: r = pm_erfc_scaled(x, pm_exp_neg(-(x * x)) * SG_PSI_SCALE, SG_PSI_SCALE); break;
         default: r = sg_expm1_over_x(x); break;
     }
     VSTORE(r, i, out);

@@ -23,7 +23,8 @@
 #define SG_VARIANCE_MIN 1e-30f
 /* sqrt(FLT_MIN) = 2^-63: a floor whose square is still a normal float. */
 #define SG_SQRT_FLT_MIN 1.0842021724855044e-19f
-/* Psi's Gaussians, erfc(t), L and f carry the factor 2^64 (sg_psi): its small terms (e^-lam /
+/* Psi's Gaussians, erfc(t), L and f (VSGL_MATH.md §5.3c) carry the factor 2^64 (sg_psi), the
+   underflow counterpart of §7 #18's log-amplitude: its small terms (e^-lam /
    lam^2 near FLT_MIN, erfc(t z) for t z ~ 9) stay normal floats, where unscaled they were
    subnormal, and every AVX-512 instruction touching one took a microcode assist (SG shading of
    cornell_glossy ran 1.08-1.10x faster with the scaling). Scaling by a power of two is exact, so

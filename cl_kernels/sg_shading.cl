@@ -32,8 +32,8 @@ INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_fr
     sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
     L.amp *= scale;
     /* Where the amplitude underflowed to 0 in every lane, every term below is exactly +0 (0 times
-       finite factors), and adding +0 changes no sum: skip them (sharp lobes facing away from
-       these pixels; bit-identical). */
+       the finite factors of valid input), and adding +0 changes no sum: skip them (sharp lobes
+       facing away from these pixels; bit-identical). */
     if (!RANY(L.amp > 0.0f)) return;
     /* e^-lam and E(-lam) of the lobe, shared by Psi's bounds and the glossy sg_integral (§1.2) */
     real e = pm_exp_neg(-L.lam), E = sg_expm1_over_x_from(-L.lam, e);
@@ -80,7 +80,8 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
     real3 x = r3_load(i, npix, position);
     sg_frame f = sg_make_receiver(r3_load(i, npix, normal), r3_load(i, npix, view), m.alpha, m.separable);
     real3 sum_d = r3(0.0f, 0.0f, 0.0f), sum_s = sum_d;
-    /* the sums the store keeps (kd, ks >= 0: a lane with both 0, a miss among them, stores +0 anyway) */
+    /* the sums the store keeps (kd, ks >= 0 and, for valid input, finite sums: a lane with both 0,
+       a miss among them, stores +0 anyway) */
     int need_d = RANY(m.kd.x + m.kd.y + m.kd.z > 0.0f), need_s = RANY(m.ks.x + m.ks.y + m.ks.z > 0.0f);
     for (int k = 0; k < nvsgl * (need_d | need_s); ++k) {
         __global const float4 *v = vsgl + VSGL_STRIDE * k;

@@ -22,9 +22,11 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
     real_material m = load_materials(materials, material, i);
     real3 x = r3_load(i, npix, position), n = r3_load(i, npix, normal), wo = r3_load(i, npix, view);
     real3 sum_d = r3(0.0f, 0.0f, 0.0f), sum_s = sum_d;
-    /* the receiver's glossy term only where some lane's k_s keeps it (as sg_shade) */
-    int need_s = RANY(m.ks.x + m.ks.y + m.ks.z > 0.0f);
-    for (int p = p0; p < p1; ++p) {
+    /* as sg_shade: the receiver's glossy term only where some lane's k_s keeps it, no VPL at all
+       where no lane's rho_d or k_s does (for valid input the sums are finite, so the store's
+       products with 0 are +0 either way) */
+    int need_d = RANY(m.kd.x + m.kd.y + m.kd.z > 0.0f), need_s = RANY(m.ks.x + m.ks.y + m.ks.z > 0.0f);
+    for (int p = p0; p < (need_d | need_s ? p1 : p0); ++p) {
         __global const float4 *v = vpl + VPL_STRIDE * p;
         float3 pd = v[3].xyz, ps = v[4].xyz;
         if (pd.x + pd.y + pd.z + ps.x + ps.y + ps.z <= 0.0f) continue;

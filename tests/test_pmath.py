@@ -65,3 +65,37 @@ def test_erfc_and_erf_meet_pmath_h_bounds():
     ok = np.abs(want_f) > tiny
     rel_f = np.abs(f[ok] - want_f[ok]) / np.abs(want_f[ok])
     assert rel_f.max() <= 4e-7, rel_f.max()
+
+
+def test_scaled_product_is_the_correctly_rounded_unscaled_product():
+    """sg.h sg_scaled_product(amp, v) = amp v 2^-64 for Psi 2^64 = v (SG_PSI_SCALE), rounded once
+    wherever that product is a normal float, for amplitudes 1e-38..1e30 and Psi down to 1e-45
+    (below FLT_MIN: the unscaled Psi would have been subnormal). Multiplying in the other order
+    for either branch rounds a subnormal intermediate and fails this."""
+    from vsgl_cl import sgmath
+
+    amp = np.logspace(-38, 30, 97).astype(np.float32)
+    psi = np.logspace(-45, 0.3, 101)
+    a, p = (x.reshape(-1) for x in np.meshgrid(amp, np.float32(psi * 2.0 ** 64)))
+    got = sgmath._scalar_op("scaled_product", a, p)
+    exact = a.astype(np.float64) * p.astype(np.float64) * 2.0 ** -64   # exact in float64
+    normal = (exact >= np.finfo(np.float32).tiny) & (exact <= np.finfo(np.float32).max)
+    assert normal.sum() > 5000 and np.sum(normal & (p * 2.0 ** -64 < np.finfo(np.float32).tiny)) > 500
+    np.testing.assert_array_equal(got[normal], exact[normal].astype(np.float32))
+    assert np.all(np.isfinite(got))
+
+
+def test_erfc_scaled_keeps_its_tail_normal():
+    """pmath.h pm_erfc_scaled(x, e^{-x^2} 2^64, 2^64) = erfc(x) 2^64 within erfc's bound, also
+    where erfc(x) itself is below FLT_MIN (9.2 < x < 9.34, up to where e^{-x^2} is, and exp_neg
+    gives 0), and 2^65 - erfc(-x) 2^64 for x < 0."""
+    import math
+
+    from vsgl_cl import sgmath
+
+    x = np.linspace(-6.0, 9.33, 4001).astype(np.float32)
+    got = sgmath._scalar_op("erfc_scaled", x).astype(np.float64)
+    want = np.array([math.erfc(float(v)) for v in x]) * 2.0 ** 64
+    bound = (4.2e-7 + 6e-8 * x.astype(np.float64) ** 2 + 2.0 ** -23) * want
+    assert np.sum(want * 2.0 ** -64 < np.finfo(np.float32).tiny) > 10
+    assert np.all(np.abs(got - want) <= bound), np.max(np.abs(got - want) / bound)

@@ -120,7 +120,7 @@ def test_vpl_records_are_the_rsm_fields_whatever_their_layout():
                                           ("position", "normal", "to_light", "flux_diffuse", "flux_specular")})
                 for x in rsms]
         assert not rsms[0].position.flags.c_contiguous and rows[0].position.flags.c_contiguous
-        sep = np.array([m.smith == "separable" for m in scene.materials], np.float32)
+        sep = scene.material_arrays()["separable"].astype(np.float32)
         f0 = next(k for k, x in enumerate(rsms) if np.any(sep[x.material] > 0))
         empty = rsms[f0].material.copy().reshape(-1)
         gone = np.flatnonzero(sep[empty] > 0)[:3]

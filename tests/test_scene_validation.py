@@ -369,6 +369,8 @@ def test_mesh_path_is_relative_to_scene_file(tmp_path, minimal_scene, monkeypatc
     assert str(ei.value).startswith("objects[1].path: ")
     # unless the caller names the folder (a dict read from that file and edited)
     np.testing.assert_array_equal(load_scene(minimal_scene, base_dir=sub).triangles, s.triangles)
+    with pytest.raises(SceneError, match="^base_dir: only for a dict"):
+        load_scene(p, base_dir=sub)
 
 
 def test_malformed_obj_message_names_file_and_line(tmp_path, minimal_scene):

@@ -540,8 +540,8 @@ BUILTINS = {
 # shares) and exp_neg (exp of x <= 0) are the built-in in the built-in build, so each counts as that
 # one call.
 PM_BUILTIN = {"max": "fmax", "min": "fmin", "clamp": "clamp", "select": "select", "exp": "exp", "exp_neg": "exp", "expm1": "expm1",
-              "expm1_from": "expm1", "expm1_small": "expm1", "erf": "erf", "erfc": "erfc", "erfc_from": "erfc",
-              "erfc_scaled": "erfc"}
+              "expm1_from": "expm1", "expm1_small": "expm1", "erf": "erf", "erfc": "erfc",
+              "erfc_scaled": "erfc"}   # erfc(x) s: the scaling folds into the built-in's count
 PLAIN_FOR = {"exp": "plain_exp", "expm1": "plain_expm1", "erf": "plain_erf", "erfc": "plain_erfc",
              "fmax": "plain_max", "fmin": "plain_min", "clamp": "plain_clamp", "select": "plain_select"}
 PLAIN_BIT = {"fmax": 1, "fmin": 1, "clamp": 1, "select": 1, "exp": 2, "expm1": 4, "erf": 4, "erfc": 4}

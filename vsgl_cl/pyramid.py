@@ -46,7 +46,7 @@ def pack_vpls(rsms, scene) -> np.ndarray:
             for j in range(3):
                 rec[:, k, j] = planes[j]
         rec[:, 0, 3], rec[:, 1, 3] = r.footprint.reshape(n), r.roughness.reshape(n) ** 2
-    sep = np.array([m.smith == "separable" for m in scene.materials] + [False], np.float32)   # -1 (empty): 0
+    sep = np.append(scene.material_arrays()["separable"], 0).astype(np.float32)   # -1 (empty): 0
     mats = np.concatenate([r.material.reshape(-1) for r in rsms]).astype(np.intp)
     recs[:, 2, 3] = np.take(sep, mats, mode="wrap")
     return recs

@@ -456,6 +456,8 @@ def load_scene(src, base_dir=None) -> Scene:
     base = os.fspath(base_dir) if base_dir is not None else os.getcwd()
     source = None
     if isinstance(src, (str, os.PathLike)):
+        if base_dir is not None:
+            raise SceneError("base_dir: only for a dict scene (a file's mesh paths are relative to its folder)")
         source = os.fspath(src)
         try:
             with open(source, "r", encoding="utf-8") as fh:

@@ -67,7 +67,8 @@ def brdf(normal, wi, wo, diffuse, specular, roughness, smith="correlated") -> np
 
 # --------------------------------------------------------------------------- SG functions
 _OPS = {"sg_integral": 0, "accurate": 1, "sg_cosine": 2, "hemisphere": 3, "vmf_hemisphere": 4,
-        "to_axis_length": 5, "to_sharpness": 6, "expm1_over_x": 7, "emission": 8}
+        "to_axis_length": 5, "to_sharpness": 6, "expm1_over_x": 7, "emission": 8,
+        "scaled_product": 9, "erfc_scaled": 10}   # the last two: sg.h's SG_PSI_SCALE helpers, for tests
 
 
 def _scalar_op(op: str, a, b=None, names=("x", "y")):
