@@ -23,30 +23,19 @@
 #define VSGL_STRIDE 5
 #define EMISSION_STRIDE 2   /* float4 per VSGL: (t, erfc t, inv_t, U - L) (L, ratio, lam_v, g), sg.h sg_psi */
 
-/* One lobe's contribution per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3),
-   glossy += amp L_s/C_in (x k_s later, §5.4). `pos`: the VSGL's positional part, shared by its
-   two lobes; `scale` multiplies the lobe's radiance. need_d / need_s: 0 where no lane's rho_d /
-   k_s is non-zero, whose sum the store multiplies by 0 whatever it is: it is not computed. */
-INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_frame f, int need_d, int need_s,
-                       real3 *sum_d, real3 *sum_s) {
-    sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
-    L.amp *= scale;
-    /* Where the amplitude underflowed to 0 in every lane, every term below is exactly +0 (0 times
-       the finite factors of valid input), and adding +0 changes no sum: skip them (sharp lobes
-       facing away from these pixels; bit-identical). */
-    if (!RANY(L.amp > 0.0f)) return;
-    /* e^-lam and E(-lam) of the lobe, shared by Psi's bounds and the glossy sg_integral (§1.2) */
-    real e = pm_exp_neg(-L.lam), E = sg_expm1_over_x_from(-L.lam, e);
-    if (need_d) {
+/* The diffuse and the glossy term of one incoming lobe L (e = e^-lam, E = E(-lam), shared),
+   added to their sums per unit intensity c: diffuse += amp Psi (x rho_d later, §5.3), glossy +=
+   amp L_s/C_in (x k_s later, §5.4). Apart so that kernel_bench counts what each skip saves. */
+INLINE void shade_diffuse(sg_light L, real e, real E, float3 c, sg_frame f, real3 *sum_d) {
 #if DIFFUSE_METHOD == 0
-        real td = sg_scaled_product(L.amp, sg_psi_at_scaled(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis)));
+    real td = sg_scaled_product(L.amp, sg_psi_at_scaled(sg_psi_from(L.lam, e, E), r3_dot(f.n, L.axis)));
 #else
-        real td = L.amp * sg_clamped_cosine_cheap(r3_dot(f.n, L.axis), L.lam);
+    real td = L.amp * sg_clamped_cosine_cheap(r3_dot(f.n, L.axis), L.lam);
 #endif
-        *sum_d = r3_add(*sum_d, r3(td * c.x, td * c.y, td * c.z));
-    }
-#if HAVE_GLOSSY_RECEIVERS
-    if (!need_s) return;
+    *sum_d = r3_add(*sum_d, r3(td * c.x, td * c.y, td * c.z));
+}
+
+INLINE void shade_glossy(sg_light L, real e, real E, float3 c, sg_frame f, real3 *sum_s) {
 #if GLOSSY_METHOD == 0
     real ts = L.amp * sg_glossy_ndf(f, L.axis, L.lam, sg_integral_from(e, E));
 #else
@@ -58,6 +47,24 @@ INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_fr
 #endif
     ts = pm_min(ts, FLT_MAX);   /* finite, so ts * 0 (a colour channel) is 0, not NaN */
     *sum_s = r3_add(*sum_s, r3(ts * c.x, ts * c.y, ts * c.z));
+}
+
+/* One lobe's contribution. `pos`: the VSGL's positional part, shared by its two lobes; `scale`
+   multiplies the lobe's radiance. need_d / need_s: 0 where no lane's rho_d / k_s is non-zero,
+   whose sum the store multiplies by 0 whatever it is: it is not computed. */
+INLINE void shade_lobe(sg_position pos, float4 lobe, float3 c, real scale, sg_frame f, int need_d, int need_s,
+                       real3 *sum_d, real3 *sum_s) {
+    sg_light L = sg_incoming_lobe(pos, lobe.xyz, lobe.w, f.n);
+    L.amp *= scale;
+    /* Where the amplitude underflowed to 0 in every lane, every term below is exactly +0 (0 times
+       the finite factors of valid input), and adding +0 changes no sum: skip them (sharp lobes
+       facing away from these pixels; bit-identical). */
+    if (!RANY(L.amp > 0.0f)) return;
+    /* e^-lam and E(-lam) of the lobe, shared by Psi's bounds and the glossy sg_integral (§1.2) */
+    real e = pm_exp_neg(-L.lam), E = sg_expm1_over_x_from(-L.lam, e);
+    if (need_d) shade_diffuse(L, e, E, c, f, sum_d);
+#if HAVE_GLOSSY_RECEIVERS
+    if (need_s) shade_glossy(L, e, E, c, f, sum_s);
 #endif
 }
 

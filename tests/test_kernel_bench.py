@@ -56,6 +56,9 @@ def test_op_count_per_pair_is_two_lobes_plus_lobe_tests(counts):
     #              - 1: Psi is sg_psi_at_scaled, sg_psi_at without its 2^-64 (sg.h SG_PSI_SCALE)
     #              + 4: sg_scaled_product (3 mul, 2 select) in place of amp * Psi
     assert f["sg_clamped_cosine_accurate"] == f["sg_psi_of"] + f["sg_psi_at"]
+    # shade_lobe = amp * scale 1 + sg_incoming_lobe + e^-lam (neg, exp) and E(-lam) (neg, expm1, /,
+    #              select) 6 + its two skippable terms, which kernel_bench counts out per pixel group
+    assert f["shade_lobe"] == 1 + f["sg_incoming_lobe"] + 6 + f["shade_diffuse"] + f["shade_glossy"]
     assert f["shade_lobe"] == (1 + f["sg_incoming_lobe"] + 5 + f["sg_clamped_cosine_accurate"] + f["sg_glossy_ndf"]
                                + 2 * 7 + 1 + 3 - 1 + 4)
 
@@ -197,6 +200,15 @@ def test_quick_harness_consistency(quick_run):
     assert res["ratios"]["shading_vs_fma_probe"] == pytest.approx(st["sg_shading"]["gflops"] / st["fma_probe"]["gflops"])
     assert res["ratios"]["mip_vs_copy_bandwidth"] == pytest.approx(st["mip_reduce"]["gb_per_s"] / st["copy"]["gb_per_s"])
     assert st["sg_shading"]["gflops"] == pytest.approx(fl["per_pixel_measured_set"] * res["npad"] / (st["sg_shading"]["ms"] * 1e6))
+    # executed flops: the full path's less the terms skipped per VW-pixel group (none skipped in
+    # the quick scene's groups is possible, more than the full path is not); cornell_glossy has
+    # diffuse walls (no glossy term) and misses are padded in
+    g = fl["groups"]
+    assert g["count"] == res["npad"] // res["environment"]["vector_width"] and 0 < g["no_glossy"] < g["count"]
+    assert g["none"] <= min(g["no_glossy"], g["no_diffuse"])
+    saved = (lobes["diffuse"] + lobes["specular"]) * (g["no_diffuse"] * fl["shade_diffuse"] + g["no_glossy"] * fl["shade_glossy"])
+    assert fl["executed_fraction_at_most"] <= 1 - saved * res["environment"]["vector_width"] / (fl["per_pixel_measured_set"] * res["npad"]) + 1e-12
+    assert st["sg_shading"]["gflops_executed_at_most"] == pytest.approx(st["sg_shading"]["gflops"] * fl["executed_fraction_at_most"])
     assert st["vpl_gather"]["vpls"] == k   # equal light count
     # the ceiling is the best, in the stage runs, of the three best shapes of the search, and
     # both forms were tried at every width

@@ -498,8 +498,8 @@ def shading_op_counts(defines: dict | None = None) -> dict:
            "sg_emission_at",
            "sg_clamped_cosine_accurate" if d["DIFFUSE_METHOD"] == 0 else "sg_clamped_cosine_cheap"]
     if d["HAVE_GLOSSY_RECEIVERS"]:
-        fns.append("sg_glossy_ndf" if d["GLOSSY_METHOD"] == 0 else "sg_glossy_asg")
-    fns.append("shade_lobe")
+        fns += ["sg_glossy_ndf" if d["GLOSSY_METHOD"] == 0 else "sg_glossy_asg", "shade_glossy"]
+    fns += ["shade_diffuse", "shade_lobe"]
     return {"per_pair": oc.loop_body("sg_shade"), "per_lobe": oc.count("shade_lobe"),
             "functions": {f: oc.count(f) for f in fns}, "defines": d}
 
@@ -1167,6 +1167,18 @@ class Pipeline:
 
         return run
 
+    def needed_terms(self, vw: int) -> tuple:
+        """Per VW-pixel group of the padded G-buffer, whether sg_shade accumulates its diffuse and
+        its glossy sum (some lane's rho_d / k_s > 0; misses and padding have neither):
+        (need_d, need_s) bool arrays of npad / vw groups."""
+        h = self.host_gbuffer()
+        mat = np.full(self.gb["npad"], -1, np.int32)
+        mat[:len(h["material"])] = h["material"]
+        kd, ks, _ = self.materials_of({"material": mat})
+        valid = mat >= 0
+        group = lambda m: (m & valid).reshape(-1, vw).any(axis=1)
+        return group(kd.sum(axis=1) > 0), group(ks.sum(axis=1) > 0)
+
     def active_lobes(self) -> tuple[int, int]:
         """VSGLs with a diffuse / a specular lobe switched on (intensity sum > 0)."""
         r = self.records
@@ -1396,6 +1408,21 @@ def cost_model(per_pair: Counter, builtins: dict, ns_per_flop: float, plain_math
     return rows
 
 
+def _executed_line(res) -> str:
+    """The shading flops the kernel executes at most, against the probe (table())."""
+    fl, st = res["flops"], res["stages"]
+    if "groups" not in fl:   # results written before this was measured
+        return ""
+    g = fl["groups"]
+    pct = lambda k: 100.0 * g[k] / max(g["count"], 1)
+    return (f"Executed: at most {st['sg_shading']['gflops_executed_at_most']:.2f} GFLOP/s = "
+            f"{st['sg_shading']['gflops_executed_at_most'] / st['fma_probe']['gflops']:.3f} of the FMA probe "
+            f"({100 * fl['executed_fraction_at_most']:.0f}% of the full path's flops): of the {g['count']} "
+            f"{res['environment']['vector_width']}-pixel groups, {pct('no_glossy'):.0f}% skip the glossy term ({fl['shade_glossy']} flops a "
+            f"lobe), {pct('no_diffuse'):.0f}% the diffuse term ({fl['shade_diffuse']}), {pct('none'):.0f}% every "
+            f"term; lobes that underflowed in all lanes are not counted out.")
+
+
 # ============================================================================== the benchmark
 def run(quick: bool = False, device=None, progress=None, preset: dict | None = None) -> dict:
     """Measure everything on one device (None: PYOPENCL_CTX, else the default device). Returns
@@ -1433,6 +1460,13 @@ def _run(P, pipe, say, t_start, quick):
     K, npad = pipe.vsgl_count, pipe.gb["npad"]
     n_d, n_s = pipe.active_lobes()
     flops_per_pixel = K * f_pair - (2 * K - n_d - n_s) * f_lobe   # lobes switched off are skipped
+    # what the kernel skips per VW-pixel group (sg_shading.cl need_d / need_s): an upper bound on
+    # the flops it executes (lobes that underflowed in all lanes are skipped too, not counted out)
+    fn = counts["functions"]
+    f_d, f_s = flops(fn["shade_diffuse"]), flops(fn["shade_glossy"]) if "shade_glossy" in fn else 0
+    need_d, need_s = pipe.needed_terms(rt.vw)
+    per_group = np.where(need_d | need_s, flops_per_pixel - (n_d + n_s) * (~need_d * f_d + ~need_s * f_s), 0)
+    executed = int(per_group.sum()) * rt.vw
     vpl_eq = pipe.vpl_subset(K)
     copy_run, copy_bytes, copy_info = probes.copy_runner(pipe.mip_bytes())
 
@@ -1470,7 +1504,8 @@ def _run(P, pipe, say, t_start, quick):
                     "texels_per_s": texels / (t["mip_moments"] + t["mip_reduce"])},
         "vsgl_generate": {"ms": t["vsgl_generate"] * 1e3, "vsgls_per_s": K / t["vsgl_generate"]},
         "sg_shading": {"ms": t["sg_shading"] * 1e3, "pairs_per_s": npad * K / t["sg_shading"],
-                       "gflops": flops_per_pixel * npad / t["sg_shading"] * 1e-9},
+                       "gflops": flops_per_pixel * npad / t["sg_shading"] * 1e-9,
+                       "gflops_executed_at_most": executed / t["sg_shading"] * 1e-9},
         "vpl_gather": {"ms": t["vpl_gather"] * 1e3, "pairs_per_s": npad * vpl_eq.count / t["vpl_gather"],
                        "vpls": vpl_eq.count, "launches_per_run": vpl_reps},
         "direct": {"ms": t["direct"] * 1e3, "pairs_per_s": npad * nlights / t["direct"]},
@@ -1530,6 +1565,9 @@ def _run(P, pipe, say, t_start, quick):
     }
     met = {k: (ratios[k] >= v if op == ">=" else ratios[k] <= v) for k, (op, v) in TARGETS.items()}
     fl = {"per_pair": f_pair, "per_lobe": f_lobe, "per_pixel_measured_set": flops_per_pixel,
+          "shade_diffuse": f_d, "shade_glossy": f_s, "executed_fraction_at_most": executed / (flops_per_pixel * npad),
+          "groups": {"count": int(need_d.size), "no_diffuse": int(np.sum(~need_d)), "no_glossy": int(np.sum(~need_s)),
+                     "none": int(np.sum(~(need_d | need_s)))},
           "active_lobes": {"diffuse": n_d, "specular": n_s, "vsgls": K},
           "per_pair_ops": dict(counts["per_pair"]), "per_function": {k: flops(v) for k, v in counts["functions"].items()},
           "per_function_ops": {k: dict(v) for k, v in counts["functions"].items()},
@@ -1605,7 +1643,8 @@ def table(res: dict) -> str:
           f"Shading: {st['sg_shading']['gflops']:.2f} GFLOP/s at {res['flops']['per_pair']} flops per pixel-VSGL pair "
           f"(both lobes; {res['flops']['per_lobe']} per lobe), counted from the source: the full path, also for the "
           f"pairs where the kernel skips terms that are exactly zero (a lobe underflowed in all VW lanes, a BRDF term "
-          f"whose coefficient is 0 in all of them), so this is full-path-equivalent throughput.", "",
+          f"whose coefficient is 0 in all of them), so this is full-path-equivalent throughput.",
+          _executed_line(res), "",
           "## Stages", "", "| stage | time (ms) | throughput |", "| --- | ---: | ---: |",
           f"| mip reduction (mip_reduce) | {st['mip_reduce']['ms']:.3f} | {_si(st['mip_reduce']['texels_per_s'], 'texels/s')}, "
           f"{st['mip_reduce']['gb_per_s']:.2f} GB/s |",
