@@ -118,8 +118,7 @@ PLAIN_EXPM1(real)
    float32 one at a time from the top, the rest refitted): relative error < 4.2e-7 in float32 plus
    6e-8 x^2 from the rounding of x^2 in e^{-x^2}. The Gaussian is a separate factor, so
    plain_erfc_scaled takes g s = e^{-x^2} s from a caller that needs it too and gives erfc(x) s
-   (sg_psi_at: s = SG_PSI_SCALE, so the tail is no subnormal); plain_erfc_from is the same with
-   s = 1 (plain_erf's).
+   (sg_psi_at: s = SG_PSI_SCALE, so the tail is no subnormal); plain_erfc is it with s = 1.
    erf: the odd Taylor series to x^15 on |x| < 1/2 (relative accuracy as erf -> 0), 1 - erfc(|x|)
    with the sign of x outside, which is exactly 1 from |x| >= 4 on (erfc(4) = 1.5e-8 < 2^-25, half
    an ulp below 1). Each of the two forms is evaluated only where some lane (ANY: of a VW-lane
@@ -140,15 +139,11 @@ PLAIN_EXPM1(real)
         q = q * t + 0.282094806f;                                                                  \
         return (t * q) * g;                                                                        \
     }                                                                                              \
-    PLAIN T plain_erfc_from(T x, T g) {                                                            \
-        T r = plain_erfc_tail(plain_select(x, -x, x < 0.0f), g);                                   \
-        return plain_select(r, 2.0f - r, x < 0.0f);                                                \
-    }                                                                                              \
     PLAIN T plain_erfc_scaled(T x, T gs, float s) { /* erfc(x) s from gs = e^{-x^2} s */         \
         T r = plain_erfc_tail(plain_select(x, -x, x < 0.0f), gs);                                  \
         return plain_select(r, 2.0f * s - r, x < 0.0f);                                            \
     }                                                                                              \
-    PLAIN T plain_erfc(T x) { return plain_erfc_from(x, plain_exp_neg(-(x * x))); }                    \
+    PLAIN T plain_erfc(T x) { return plain_erfc_scaled(x, plain_exp_neg(-(x * x)), 1.0f); }          \
     PLAIN T plain_erf(T x) {                                                                       \
         T z = plain_select(x, -x, x < 0.0f);                                                       \
         T q = 1.0f;                                                                                \
