@@ -381,16 +381,22 @@ def _camera_dirs(position, forward, right, up, fov_y_deg, w, h):
     return d
 
 
+def _rows32(d):
+    """Read-only float32 (n, 3) rows of `d` that are the view of contiguous (3, n) planes: what
+    Tracer._surface32 traces and takes apart without a conversion or transpose."""
+    p = np.ascontiguousarray(d.T, np.float32)
+    p.setflags(write=False)
+    return p.T
+
+
 @functools.lru_cache(maxsize=16)
-def _camera_planes32(*key):
-    """_camera_dirs as read-only float32 (3, n) planes, for render_gbuffer."""
-    d = np.ascontiguousarray(_camera_dirs(*key).T, np.float32)
-    d.setflags(write=False)
-    return d
+def _camera_rows32(*key):
+    """_rows32 of _camera_dirs, cached like it, for render_gbuffer."""
+    return _rows32(_camera_dirs(*key))
 
 
 def render_gbuffer(scene: Scene, tracer: Tracer) -> GBuffer:
-    d = _camera_planes32(*_camera_key(scene.camera)).T   # (n, 3) rows, a view of the planes
+    d = _camera_rows32(*_camera_key(scene.camera))
     hit, pos, ns, ng, mat, _, d32 = tracer._surface32(np.broadcast_to(scene.camera.position, d.shape), d)
     h, w = scene.camera.height, scene.camera.width
     if not hit.all():   # on the planes, in place: a boolean mask of the (h, w, 3) rows cost ~10x more
@@ -418,9 +424,8 @@ def _rect_solid_angle(u0, u1, v0, v1):
 
 def _perspective_texels(axis, right, up, tan_half, n):
     """Unit directions (N*N,3) through texel centres, their exact solid angles (N*N,) and the
-    directions in float32 (a (N*N, 3) view of (3, N*N) planes, what Tracer._surface32 traces
-    without a conversion); all read-only, cached per frame and resolution (every frame of a still
-    light reuses them)."""
+    directions in float32 (_rows32); all read-only, cached per frame and resolution (every frame
+    of a still light reuses them)."""
     return _texels(tuple(np.asarray(axis, float)), tuple(np.asarray(right, float)), tuple(np.asarray(up, float)),
                    float(tan_half), int(n))
 
@@ -436,10 +441,9 @@ def _texels(axis, right, up, tan_half, n):
     u0, v1 = np.meshgrid(edges[:-1], edges[::-1][:-1])
     u1, v0 = np.meshgrid(edges[1:], edges[::-1][1:])
     d, dw = d.reshape(-1, 3), _rect_solid_angle(u0, u1, v0, v1).reshape(-1)
-    d32 = np.ascontiguousarray(d.T, np.float32)
-    for a in (d, dw, d32):
+    for a in (d, dw):
         a.setflags(write=False)
-    return d, dw, d32.T
+    return d, dw, _rows32(d)
 
 
 def spot_falloff(cos_theta, cutoff_deg, beam_deg):
