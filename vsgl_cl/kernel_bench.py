@@ -1355,8 +1355,9 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
     from .shading import DIFFUSE_CODES, GLOSSY_CODES
 
     combos = {f"{dm} + {gm}": (dc, gc) for dm, dc in DIFFUSE_CODES.items() for gm, gc in GLOSSY_CODES.items()}
+    ours = (pipe.defines["DIFFUSE_METHOD"], pipe.defines["GLOSSY_METHOD"])
     methods = {name: whatif_kernel(rt, {**pipe.defines, "DIFFUSE_METHOD": dc, "GLOSSY_METHOD": gc})
-               for name, (dc, gc) in combos.items()}
+               for name, (dc, gc) in combos.items() if (dc, gc) != ours}   # ours: the pipeline's build below
     vk = {"vpl_builtin": whatif_kernel(rt, {**vdef, "VSGL_PLAIN_MATH": 0}, "vpl_gather", "vpl_gather"),
           "vpl_pipeline": whatif_kernel(rt, vdef, "vpl_gather", "vpl_gather")}
     fns = {name: shading(k, name) for name, k in {**shade, **methods}.items()}
@@ -1373,10 +1374,10 @@ def whatif_bench(pipe: Pipeline, runs: int) -> dict:
                      "ms": t[name] * 1e3, "speedup": t["builtin"] / t[name], **_diff(outs[name], outs["builtin"])}
     vpl = {"plain_math": rt.plain_math, "ms": t["vpl_pipeline"] * 1e3, "builtin_ms": t["vpl_builtin"] * 1e3,
            "speedup": t["vpl_builtin"] / t["vpl_pipeline"], **_diff(outs["vpl_pipeline"], outs["vpl_builtin"])}
-    ours = (pipe.defines["DIFFUSE_METHOD"], pipe.defines["GLOSSY_METHOD"])
-    build = next((k for k, v in res.items() if v["pipeline"]), "builtin")   # the pipeline's build, same methods
-    meth = {name: {"ms": t[name] * 1e3, "vs_vpl_gather": t[name] / t["vpl_pipeline"], "pipeline": combos[name] == ours,
-                   **_diff(outs[name], outs[build])} for name in methods}
+    build = next((k for k, v in res.items() if v["pipeline"]), "builtin")   # the pipeline's build, our methods
+    run_of = lambda name: build if combos[name] == ours else name
+    meth = {name: {"ms": t[run_of(name)] * 1e3, "vs_vpl_gather": t[run_of(name)] / t["vpl_pipeline"],
+                   "pipeline": combos[name] == ours, **_diff(outs[run_of(name)], outs[build])} for name in combos}
     return {"builtin_ms": t["builtin"] * 1e3, "pipeline_plain_math": rt.plain_math, "variants": res,
             "vpl_gather": vpl, "methods": meth}
 
