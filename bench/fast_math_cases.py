@@ -6,7 +6,7 @@ For each case (a scene) and method (direct, vpl, vsgl at the scene's defaults) t
 same scene, fast_math False and True, render in the same process on the same device, interleaved run
 by run (vsgl_cl.bench.interleaved: one warm-up each, then --runs timed renders alternating the two).
 Each case runs once per --plain-math setting (cl_kernels/pmath.h, env VSGL_PLAIN_MATH): by default the
-device's own (CPUs: 7, every built-in replaced by plain arithmetic) and 0 (the OpenCL built-ins, what
+device's own (CPUs: 15, every built-in replaced by plain arithmetic) and 0 (the OpenCL built-ins, what
 GPUs use), since -cl-fast-relaxed-math acts on the built-ins.
 Reported per row, for the fast_math image against the fast_math=False image:
   - the fractions of pixels with a NaN/Inf and with a negative channel (fast_math=False: also checked);
@@ -63,7 +63,7 @@ def parse_args(argv=None):
     p.add_argument("--out", default=os.path.join(ROOT, "bench", "results", "fast_math"),
                    help="output stem for .json and .md (default bench/results/fast_math)")
     p.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
-    p.add_argument("--plain-math", default="device,0", help="comma-separated VSGL_PLAIN_MATH masks 0..7 to run, "
+    p.add_argument("--plain-math", default="device,0", help="comma-separated VSGL_PLAIN_MATH masks 0..15 to run, "
                    "'device' for the device's default (default: device,0)")
     p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar")
     a = p.parse_args(argv)
@@ -74,9 +74,9 @@ def parse_args(argv=None):
     try:
         a.plain_math = [None if m.strip() == "device" else int(m) for m in a.plain_math.split(",")]
     except ValueError:
-        p.error(f"--plain-math: expected masks 0..7 or 'device', got {a.plain_math!r}")
-    if any(m is not None and m not in range(8) for m in a.plain_math):
-        p.error("--plain-math: each mask must be in 0..7")
+        p.error(f"--plain-math: expected masks 0..15 or 'device', got {a.plain_math!r}")
+    if any(m is not None and m not in range(16) for m in a.plain_math):
+        p.error("--plain-math: each mask must be in 0..15")
     return a
 
 

@@ -123,6 +123,9 @@ __kernel void copy_probe(__global const real *src, __global real *dst) {
 #define OP_plain_expm1(x) plain_expm1(PRE(x))
 #define OP_plain_erf(x) plain_erf(PRE(x))
 #define OP_plain_erfc(x) plain_erfc(PRE(x))
+#define OP_plain_sqrt(x) plain_sqrt(PRE(x))
+#define OP_plain_rsqrt(x) plain_rsqrt(PRE(x))
+#define OP_plain_fabs(x) plain_fabs(PRE(x))
 
 #define BUILTIN_BENCH(name)                                                                         \
     __kernel void bi_##name(int iters, float a, float b, float c, __global const float *init,       \
@@ -181,6 +184,9 @@ BUILTIN_BENCH(plain_exp)
 BUILTIN_BENCH(plain_expm1)
 BUILTIN_BENCH(plain_erf)
 BUILTIN_BENCH(plain_erfc)
+BUILTIN_BENCH(plain_sqrt)
+BUILTIN_BENCH(plain_rsqrt)
+BUILTIN_BENCH(plain_fabs)
 
 /* ------------------------------------------------------------------------------------------ */
 /* Elementwise evaluation for the accuracy check of the plain forms against the built-ins and

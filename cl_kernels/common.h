@@ -38,7 +38,7 @@ typedef CAT(int, VW) rmask;
 #define VLOAD(i, p) CAT(vload, VW)(i, p)
 #define VSTORE(v, i, p) CAT(vstore, VW)(v, i, p)
 #define VLOAD_UCHAR(i, p) CAT(convert_float, VW)(CAT(vload, VW)(i, p))
-#define RANY(m) any(m)
+#define RANY(m) pm_any(m)
 #endif
 
 /* Every device function is forced inline (PoCL's own `inline` is only a hint): left to itself,
@@ -67,7 +67,7 @@ INLINE real3 r3_select(real3 a, real3 b, rmask c) {
 /* Unit vector, or `fallback` where the vector is (numerically) zero: no 0/0. */
 INLINE real3 r3_normalize_or(real3 v, real3 fallback) {
     real l2 = r3_dot(v, v);
-    real3 n = r3_mul(v, rsqrt(pm_max(l2, FLT_MIN)));
+    real3 n = r3_mul(v, pm_rsqrt(pm_max(l2, FLT_MIN)));
     return r3_select(n, fallback, l2 <= FLT_MIN);
 }
 /* Load / store VW consecutive entries of three SoA planes of `n` floats each. */

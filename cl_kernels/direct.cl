@@ -35,7 +35,7 @@ __kernel void direct_light(int npix, int nlights,
         } else {
             real3 d = r3_sub(r3s(lp), x);
             real d2 = pm_max(r3_dot(d, d), FLT_MIN);
-            wi = r3_mul(d, rsqrt(d2));
+            wi = r3_mul(d, pm_rsqrt(d2));
             real fall = type == LIGHT_SPOT ? spot_falloff(-r3_dot(wi, r3s(axis)), h.y, h.z) : (real)1.0f;
             e = fall / d2;
         }

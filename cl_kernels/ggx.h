@@ -15,7 +15,7 @@ INLINE real ggx_d(real3 n, real3 h, real a2) {
 }
 
 /* Smith "s" term sqrt(alpha^2 + (1 - alpha^2) u_z^2) (VSGL_MATH.md §5.2). */
-INLINE real smith_s(real a2, real uz) { return sqrt(a2 + (1.0f - a2) * uz * uz); }
+INLINE real smith_s(real a2, real uz) { return pm_sqrt(a2 + (1.0f - a2) * uz * uz); }
 
 /* Specular BRDF D G2 / (4 iz oz) with G2 folded in so nothing divides by a cosine:
    height-correlated: D / (2 (s_i oz + s_o iz)); separable: D / ((iz + s_i)(oz + s_o)). */

@@ -4,11 +4,11 @@
    per built-in by `vsgl-cl bench kernels`), while x * a + b reaches the peak. The kernels call
    pm_exp, pm_exp_neg (x <= 0), pm_expm1, pm_expm1_from / pm_expm1_small (with e^x shared or for
    |x| < ln 2), pm_erf, pm_erfc_scaled (erfc times a power of two s, from e^{-x^2} s shared),
-   pm_max, pm_min, pm_clamp and
-   pm_select; the build option
-   -DVSGL_PLAIN_MATH=<mask> (device.Runtime: all bits on CPUs, none on GPUs; env VSGL_PLAIN_MATH)
-   maps each group to the plain form below or to the built-in:
-     PM_MINMAX (1): fmax fmin clamp select;   PM_EXP (2): exp;   PM_SPECIAL (4): expm1 erf erfc.
+   pm_max, pm_min, pm_clamp, pm_select, pm_sqrt, pm_rsqrt, pm_fabs and pm_any (RANY); the
+   build option -DVSGL_PLAIN_MATH=<mask> (device.Runtime: all bits on CPUs, none on GPUs; env
+   VSGL_PLAIN_MATH) maps each group to the plain form below or to the built-in:
+     PM_MINMAX (1): fmax fmin clamp select;   PM_EXP (2): exp;   PM_SPECIAL (4): expm1 erf erfc;
+     PM_INLINE (8): sqrt rsqrt fabs any, bit-identical forms that are never calls.
    Accuracy (kernel_bench measures it against float64): exp ~1 ulp, expm1 ~2 ulp, erfc < 4.2e-7
    relative plus 6e-8 x^2 from the rounding of x^2 in its Gaussian, erf < 4e-7 relative.
    Differences from the built-ins, all outside the values the kernels pass:
@@ -24,6 +24,7 @@
 #define PM_MINMAX 1
 #define PM_EXP 2
 #define PM_SPECIAL 4
+#define PM_INLINE 8
 
 #define PLAIN __attribute__((overloadable)) INLINE
 
@@ -48,6 +49,34 @@ PLAIN real plain_clamp(real x, float lo, float hi) { return plain_clamp(x, (real
 #define PM_AS_INTS(x) CAT(as_int, VW)(x)
 #define PM_AS_REALS(x) CAT(as_float, VW)(x)
 #endif
+
+/* sqrt, fabs and any() inline. The pip PoCL 3.0-rc2 leaves these built-ins (and rsqrt) out of
+   line: its sg_shade called sqrt 11, any 14 and fabs 4 times a loop iteration (objdump), and
+   every call spills the live vector registers (the SysV ABI saves none), so vmovaps was a quarter
+   of the loop. PoCL 3.1 inlines them, but its any() tests the 16 lanes one after the other
+   (a branch each). The plain forms give the same bits: vsqrtps is the correctly rounded sqrt both
+   PoCLs' built-ins execute (rsqrt there: vsqrtps, then 1 / it), fabs clears the sign bit, any()
+   ORs the lanes' sign bits in a tree. sqrt of VW lanes: the x86 builtin where the ISA has it
+   (the device compiler defines __AVX512F__ / __AVX__ for the host CPU; llvm.sqrt per lane was
+   re-vectorised only 4 lanes wide), the built-in elsewhere. */
+PLAIN float plain_sqrt(float x) { return __builtin_sqrtf(x); }
+#if VW == 16 && defined(__AVX512F__)
+PLAIN real plain_sqrt(real x) { return __builtin_ia32_sqrtps512(x, 4); }   /* 4: current rounding mode */
+#elif VW == 8 && defined(__AVX__)
+PLAIN real plain_sqrt(real x) { return __builtin_ia32_sqrtps256(x); }
+#elif VW > 1
+PLAIN real plain_sqrt(real x) { return sqrt(x); }
+#endif
+PLAIN float plain_fabs(float x) { return as_float(as_int(x) & 0x7FFFFFFF); }
+#if VW > 1
+PLAIN real plain_rsqrt(real x) { return 1.0f / plain_sqrt(x); }
+PLAIN real plain_fabs(real x) { return PM_AS_REALS(PM_AS_INTS(x) & 0x7FFFFFFF); }
+#endif
+PLAIN float plain_rsqrt(float x) { return 1.0f / plain_sqrt(x); }
+PLAIN int plain_any(int2 m) { return (m.x | m.y) < 0; }
+PLAIN int plain_any(int4 m) { return plain_any(m.lo | m.hi); }
+PLAIN int plain_any(int8 m) { return plain_any(m.lo | m.hi); }
+PLAIN int plain_any(int16 m) { return plain_any(m.lo | m.hi); }
 
 /* exp: Cody-Waite reduction x = n ln2 + r (n by the 1.5 * 2^23 rounding trick, no rint()), the
    Cephes expf polynomial on |r| <= ln2/2, 2^n as two exponent-bit factors (n up to 128).
@@ -104,7 +133,7 @@ PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS)
         return p * (x * x) + x;                                                                    \
     }                                                                                              \
     PLAIN T plain_expm1_from(T x, T ex) {                                                          \
-        return plain_select(ex - 1.0f, plain_expm1_small(x), fabs(x) < PM_EXPM1_SERIES_MAX);        \
+        return plain_select(ex - 1.0f, plain_expm1_small(x), plain_fabs(x) < PM_EXPM1_SERIES_MAX);  \
     }                                                                                              \
     PLAIN T plain_expm1(T x) { return plain_expm1_from(x, plain_exp(x)); }
 PLAIN_EXPM1(float)
@@ -166,7 +195,7 @@ PLAIN_EXPM1(real)
 #define PM_ANY1(m) (m)
 PLAIN_ERF(float, PM_ANY1)
 #if VW > 1
-PLAIN_ERF(real, any)
+PLAIN_ERF(real, plain_any)
 #endif
 
 /* The names the kernels call. */
@@ -180,6 +209,17 @@ PLAIN_ERF(real, any)
 #define pm_min fmin
 #define pm_clamp clamp
 #define pm_select select
+#endif
+#if VSGL_PLAIN_MATH & PM_INLINE
+#define pm_sqrt plain_sqrt
+#define pm_rsqrt plain_rsqrt
+#define pm_fabs plain_fabs
+#define pm_any plain_any
+#else
+#define pm_sqrt sqrt
+#define pm_rsqrt rsqrt
+#define pm_fabs fabs
+#define pm_any any
 #endif
 #if VSGL_PLAIN_MATH & PM_EXP
 #define pm_exp plain_exp

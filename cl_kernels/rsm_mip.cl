@@ -33,11 +33,11 @@ INLINE real lane_length(real3 a) {
 #if VW == 1
     return length((float3)(a.x, a.y, a.z));
 #else
-    real l2 = lane_dot(a, a), l = sqrt(l2);
+    real l2 = lane_dot(a, a), l = pm_sqrt(l2);
     if (RANY(l2 < FLT_MIN || l2 == INFINITY)) {   /* rare: the 2^-65 square is denormal, ~2x slower */
         real3 s = r3_mul(a, 0x1.0p+86f), b = r3_mul(a, 0x1.0p-65f);
-        real big = pm_select(l, sqrt(lane_dot(b, b)) * 0x1.0p+65f, l2 == INFINITY);
-        l = pm_select(big, sqrt(lane_dot(s, s)) * 0x1.0p-86f, l2 < FLT_MIN);
+        real big = pm_select(l, pm_sqrt(lane_dot(b, b)) * 0x1.0p+65f, l2 == INFINITY);
+        l = pm_select(big, pm_sqrt(lane_dot(s, s)) * 0x1.0p-86f, l2 < FLT_MIN);
     }
     return l;
 #endif
@@ -50,7 +50,7 @@ INLINE void specular_lobe(real3 n, real3 wi, real alpha, real3 *axis, real *lam)
     real wz = lane_dot(n, wi);
     real3 wxy = r3(wi.x - wz * n.x, wi.y - wz * n.y, wi.z - wz * n.z);
     real xy2 = pm_max(lane_dot(wxy, wxy), 0.0f);
-    real t = sqrt(a2 * xy2 + wz * wz);
+    real t = pm_sqrt(a2 * xy2 + wz * wz);
     /* t + wz cancels for wz < 0: use alpha^2 |w_xy|^2 / (t - wz) there (§7 #12) */
     real tz = pm_select(a2 * xy2 / pm_max(t - wz, FLT_MIN), t + wz, wz >= 0.0f);
     real3 m = r3(a2 * wxy.x + tz * n.x, a2 * wxy.y + tz * n.y, a2 * wxy.z + tz * n.z);
@@ -59,7 +59,7 @@ INLINE void specular_lobe(real3 n, real3 wi, real alpha, real3 *axis, real *lam)
     real wm = lane_dot(wi, m);
     *axis = r3(2.0f * wm * m.x - wi.x, 2.0f * wm * m.y - wi.y, 2.0f * wm * m.z - wi.z);
     real lh = pm_min(2.0f / a2 - 2.0f, SG_LAMBDA_MAX);
-    *lam = pm_min(lh * lane_dot(m, n) / pm_max(4.0f * fabs(wm), FLT_MIN), SG_LAMBDA_MAX);
+    *lam = pm_min(lh * lane_dot(m, n) / pm_max(4.0f * pm_fabs(wm), FLT_MIN), SG_LAMBDA_MAX);
 }
 
 /* Level-0 moments, VW consecutive texels of face f per work-item (lanes; common.h): the specular

@@ -77,7 +77,7 @@ INLINE void sg_product(real3 xi1, real lam1, real3 xi2, real lam2, real3 fallbac
     lam1 = pm_min(lam1, SG_LAMBDA_MAX);
     lam2 = pm_min(lam2, SG_LAMBDA_MAX);
     real3 u = r3_add(r3_mul(xi1, lam1), r3_mul(xi2, lam2));
-    real uu = r3_dot(u, u), lm = sqrt(uu);
+    real uu = r3_dot(u, u), lm = pm_sqrt(uu);
     real3 d = r3_sub(xi1, xi2);
     /* the axis u / lm by the root already taken (a division is cheaper than the rsqrt of
        r3_normalize_or on CPUs), the fallback where |u|^2 <= FLT_MIN as there */
@@ -110,7 +110,7 @@ INLINE real sg_hemi_factor(real z, real lam) {
     const float A = 0.6517328826907056f, B = 1.3418280033141288f, C = 7.2216687798956709f;
     /* lam sqrt((lam/2 + A) / ((lam + B) lam + C)) with lam taken into the root, the quotient
        (<= ~1/2) first: nothing overflows up to FLT_MAX, and lam = 0 gives sqrt(0 (A / inf)) = 0 */
-    real tau = sqrt(lam * ((0.5f * lam + A) / ((lam + B) + C / lam)));
+    real tau = pm_sqrt(lam * ((0.5f * lam + A) / ((lam + B) + C / lam)));
     real s = pm_clamp(0.5f + 0.5f * pm_erf(tau * z) / pm_max(pm_erf(tau), FLT_MIN), 0.0f, 1.0f);
     return pm_select(s, 0.5f * (1.0f + z), tau < SG_TINY_T);
 }
@@ -159,10 +159,10 @@ INLINE sg_psi sg_psi_from(real lam, real el, real El) {
        so nothing overflows up to FLT_MAX (the cubic did above ~7e12). Below lam = 1e-18, where
        E/lam^2 would overflow, t < 1e-4 and the t -> 0 branch is taken whatever l is. */
     real l = pm_max(lam, 1e-18f), il = 1.0f / l;
-    p.t = sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
+    p.t = pm_sqrt(l * (0.5f * ((l + A) + B * il) / ((l + C) + (D + E * il) * il)));
     p.g = pm_exp_neg(-(p.t * p.t)) * SG_PSI_SCALE;
     p.erfc_t = pm_erfc_scaled(p.t, p.g, SG_PSI_SCALE);
-    p.inv_t = 1.0f / (2.0f * sqrt(M_PI_F) * pm_max(p.t, FLT_MIN));
+    p.inv_t = 1.0f / (2.0f * pm_sqrt(M_PI_F) * pm_max(p.t, FLT_MIN));
     real up;
     sg_cosine_bounds(lam, el, El, il, &up, &p.lo);   /* il = 1/lam there: lam > 0.5 */
     /* L unscaled only where it is not negligible (there it is a normal float) */
@@ -291,7 +291,7 @@ INLINE sg_position sg_position_of(float3 mu, float var, real3 x) {
     real inv_v = 1.0f / v;
     sg_position p;
     p.lam_p = pm_min(d2 * inv_v, SG_LAMBDA_MAX);
-    p.xi_p = r3_mul(dv, rsqrt(pm_max(d2, FLT_MIN)));
+    p.xi_p = r3_mul(dv, pm_rsqrt(pm_max(d2, FLT_MIN)));
     p.scale = inv_v * (0.5f * M_1_PI_F);   /* <= 1e30 / (2 pi) */
     return p;
 }
@@ -341,7 +341,7 @@ INLINE sg_frame sg_make_frame(real3 n, real3 v) {
        component across n is used, and e2 is rebuilt from e1, so the frame is orthonormal. */
     f.e1 = r3_normalize_or(r3_cross(c, n), sg_tangent(n));
     f.e2 = r3_cross(n, f.e1);
-    f.wxy = sqrt(s2);
+    f.wxy = pm_sqrt(s2);
     f.r = r3_add(r3_mul(f.e1, -f.wxy), r3_mul(n, f.wz));   /* reflect(-v, n) */
     return f;
 }
@@ -389,10 +389,10 @@ INLINE real sg_glossy_ndf(sg_frame f, real3 xi, real lam, real integral) {
     real iq = pm_select(hh, (real)1.0f, none) / pm_select(Q, k1, none);   /* h = e1: q = k1 */
     /* D = 1 / (pi sqrt(A1 A2) q^2) and p = D / (4 sqrt(A1 wxy^2 + wz^2)), divided through:
        p = k1 sqrt(k2 / (wxy^2 + wz^2 k1)) / (4 pi q^2) */
-    real p = k1 * sqrt(k2 / (f.wxy * f.wxy + f.wz * f.wz * k1)) * (iq * iq) * (0.25f * M_1_PI_F);
+    real p = k1 * pm_sqrt(k2 / (f.wxy * f.wxy + f.wz * f.wz * k1)) * (iq * iq) * (0.25f * M_1_PI_F);
     /* horizon visibility of the reflected lobe (step 7; paper-2024 axis reflect(-v, n)) */
     real3 qv = r3_add(f.r_lam, r3_mul(xi, lam));
-    real ql = sqrt(r3_dot(qv, qv));
+    real ql = pm_sqrt(r3_dot(qv, qv));
     real vis = vmf_hemisphere_fraction(r3_dot(f.n, qv) / pm_max(ql, FLT_MIN), ql);
     return pm_min(integral * p * vis, FLT_MAX);   /* step 8, without k_s C_in */
 }
@@ -413,10 +413,10 @@ INLINE real sg_glossy_asg(sg_frame f, real3 xi, real lam, real *lexp) {
     real asg = pm_max(xz, 0.0f);
     /* pi / sqrt(...) is the sharp-lobe integral; it is capped at pi, the integral of the smoothing
        term alone, which bounds the product for wide lobes (alpha -> 1, lam -> 0). */
-    real integral = M_PI_F / pm_max(sqrt((lx + nu) * (ly + nu)), 1.0f) * asg;
+    real integral = M_PI_F / pm_max(pm_sqrt((lx + nu) * (ly + nu)), 1.0f) * asg;
     /* k(w*) = f_s cos / (pi alpha^2 D) at w* = normalize(2 sqrt(lx ly) z + lam xi) (§5.4a/b):
        correlated oz / (2 pi a2 (s_v oz + s_w wz)), separable oz / (pi a2 (wz + s_v)(oz + s_w)) */
-    real3 ws = r3_normalize_or(r3_add(r3_mul(zz, 2.0f * sqrt(lx * ly)), r3_mul(xi, lam)), zz);
+    real3 ws = r3_normalize_or(r3_add(r3_mul(zz, 2.0f * pm_sqrt(lx * ly)), r3_mul(xi, lam)), zz);
     real oz = pm_max(r3_dot(f.n, ws), 0.0f);
     real sv = f.sv, sw = smith_s(a2, oz);
     real den = pm_select(2.0f * (sv * oz + sw * f.wz), (f.wz + sv) * (oz + sw), f.separable);

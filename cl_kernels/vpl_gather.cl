@@ -33,7 +33,7 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
         float4 y = v[0], np = v[1], wl = v[2];
         real3 dv = r3_sub(r3s(y.xyz), x);
         real d2 = r3_dot(dv, dv);
-        real3 w = r3_mul(dv, rsqrt(pm_max(d2, FLT_MIN)));    /* from x toward the VPL */
+        real3 w = r3_mul(dv, pm_rsqrt(pm_max(d2, FLT_MIN)));    /* from x toward the VPL */
         real g = pm_max(r3_dot(n, w), 0.0f) / (d2 + y.w * M_1_PI_F);
         if (visibility) g *= VLOAD_UCHAR(i, vis + (size_t)(p - p0) * npix);
         real3 wback = r3_neg(w);

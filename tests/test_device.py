@@ -18,7 +18,7 @@ PROGRAMS = {"direct": [{}, {"HAVE_GLOSSY_RECEIVERS": 0}],
             "vsgl_generate": [{"VW": 1}, {"VW": 1, "HAVE_SPECULAR_LOBES": 0}], "probe": [{}]}
 
 
-@pytest.mark.parametrize("plain_math", [0, 7])   # 0 with VW = 1: what a GPU builds
+@pytest.mark.parametrize("plain_math", [0, 15])   # 0 with VW = 1: what a GPU builds
 @pytest.mark.parametrize("vw", [1, 16])
 def test_every_program_builds_without_warnings(vw, plain_math):
     rt = Runtime(vector_width=vw, plain_math=plain_math)

@@ -294,7 +294,7 @@ def test_the_gpu_build_renders_the_cpu_image(monkeypatch, method):
     d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 16)
     with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:
         cpu = r.render(method)
-        assert r.runtime.vw == 16 and r.runtime.plain_math == 7
+        assert r.runtime.vw == 16 and r.runtime.plain_math == 15
     monkeypatch.setenv("VSGL_VECTOR_WIDTH", "1")
     monkeypatch.setenv("VSGL_PLAIN_MATH", "0")
     with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:

@@ -99,3 +99,98 @@ def test_erfc_scaled_keeps_its_tail_normal():
     bound = (4.2e-7 + 6e-8 * x.astype(np.float64) ** 2 + 2.0 ** -23) * want
     assert np.sum(want * 2.0 ** -64 < np.finfo(np.float32).tiny) > 10
     assert np.all(np.abs(got - want) <= bound), np.max(np.abs(got - want) / bound)
+
+
+INLINE_SRC = """#include "common.h"
+__kernel void k(__global const float *x, __global const int *m, __global float *s, __global float *r,
+                __global float *ps, __global float *pr, __global float *a, __global float *pa,
+                __global int *any_b, __global int *any_p) {
+    int i = get_global_id(0);
+    real v = VLOAD(i, x);
+    VSTORE(sqrt(v), i, s);
+    VSTORE(rsqrt(v), i, r);
+    VSTORE(plain_sqrt(v), i, ps);
+    VSTORE(plain_rsqrt(v), i, pr);
+    VSTORE(fabs(v), i, a);
+    VSTORE(plain_fabs(v), i, pa);
+#if VW > 1
+    rmask mm = CAT(vload, VW)(i, m) < 0;   /* a comparison's mask: -1 or 0 per lane */
+    any_b[i] = any(mm);
+    any_p[i] = plain_any(mm);
+#endif
+}"""
+
+
+@pytest.mark.parametrize("vw", [1, 4, 8, 16])
+def test_inline_forms_are_the_built_ins_bit_for_bit(vw):
+    """pmath.h PM_INLINE: plain_sqrt, plain_rsqrt and plain_fabs give the built-ins' bits (NaN
+    where they give NaN) on normals, subnormals, zeros of both signs, infinities, negatives and
+    NaN; plain_any(mask) is any(mask) for masks with 0..VW lanes set. (VW 8 and 16 take the x86
+    builtins where the device compiler targets AVX / AVX-512; other widths the built-in.)"""
+    rng = np.random.default_rng(5)
+    f32 = np.finfo(np.float32)
+    x = np.concatenate([rng.uniform(0, 10, 40000), np.logspace(-45, 38.5, 40000), -rng.uniform(0, 10, 2000),
+                        f32.tiny * rng.uniform(0, 1, 4000), [0.0, -0.0, np.inf, -np.inf, np.nan, f32.max, f32.tiny,
+                                                            np.float32(1e-45)]]).astype(np.float32)
+    n = -(-len(x) // 16) * 16
+    xp = np.zeros(n, np.float32)
+    xp[:len(x)] = x
+    lanes = np.zeros((n // vw, vw), np.int32)   # row j: lanes set at random, j % (vw + 1) of them
+    for j in range(len(lanes)):
+        lanes[j, rng.permutation(vw)[: j % (vw + 1)]] = -1
+    rt = Runtime(vector_width=vw)
+    prog = cl.Program(rt.context, INLINE_SRC).build(options=rt.build_options({"VW": vw, "VSGL_PLAIN_MATH": 15}))
+    mf = cl.mem_flags
+    bx = cl.Buffer(rt.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=xp)
+    bm = cl.Buffer(rt.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=lanes.reshape(-1))
+    outs = [cl.Buffer(rt.context, mf.WRITE_ONLY, 4 * n) for _ in range(6)]
+    anys = [cl.Buffer(rt.context, mf.WRITE_ONLY, 4 * (n // vw)) for _ in range(2)]
+    prog.k(rt.queue, (n // vw,), None, bx, bm, *outs, *anys)
+    got = []
+    for b in outs:
+        h = np.empty(n, np.float32)
+        cl.enqueue_copy(rt.queue, h, b)
+        got.append(h[:len(x)])
+    s, r, ps, pr, a, pa = got
+    for want, have in ((s, ps), (r, pr), (a, pa)):
+        nan = np.isnan(want)
+        assert np.array_equal(nan, np.isnan(have))
+        assert np.array_equal(want[~nan].view(np.int32), have[~nan].view(np.int32))
+    assert np.isnan(s[x < 0]).all() and np.array_equal(a.view(np.int32), np.abs(x).view(np.int32))
+    if vw > 1:
+        ab, ap = (np.empty(n // vw, np.int32) for _ in range(2))
+        cl.enqueue_copy(rt.queue, ab, anys[0])
+        cl.enqueue_copy(rt.queue, ap, anys[1])
+        want = (lanes < 0).any(1)
+        assert want.sum() > 0 and (~want).sum() > 0
+        np.testing.assert_array_equal(ap != 0, want)
+        np.testing.assert_array_equal(ab != 0, want)
+
+
+@pytest.mark.parametrize("program", ["sg_shading", "vpl_gather"])
+def test_inline_forms_leave_the_shading_bit_for_bit(program):
+    """The default CPU build (VSGL_PLAIN_MATH=15) shades exactly as the build without PM_INLINE
+    (7, the previous default): same sg_shade / vpl_gather outputs to the bit on cornell_glossy."""
+    from vsgl_cl import kernel_bench as kb
+
+    pipe = kb.Pipeline(dict(kb.PRESETS["quick"], pixels=32, rsm=32, vsgls=64))
+    try:
+        rt, gb = pipe.rt, pipe.gb
+        assert rt.plain_math == 15
+        outs = []
+        for mask in (7, 15):
+            rt.plain_math = mask
+            rt._programs.clear()
+            rt._kernels.clear()
+            if program == "sg_shading":
+                from vsgl_cl.shading import shade
+                d, s = shade(rt, gb, pipe.renderer._materials, pipe.vsgl_buf, pipe.vsgl_count, pipe.defines)
+            else:
+                from vsgl_cl.vpl import gather
+                d, s = gather(rt, gb, pipe.renderer._materials, pipe.vpls, defines=pipe.renderer.effects.defines())
+            outs.append([rt.read(b, (3 * gb["npad"],)) for b in (d, s)])
+        for a, b in zip(*outs):
+            assert a.max() > 0 and np.array_equal(a.view(np.int32), b.view(np.int32))
+    finally:
+        rt.plain_math = 15
+        pipe.close()

@@ -142,15 +142,16 @@ class Runtime:
             raise ValueError(f"vector_width: must be 1, 2, 4, 8 or 16, got {vector_width}")
         self.vw = vector_width
         # Which built-ins the kernels replace by plain arithmetic (cl_kernels/pmath.h bit mask:
-        # 1 fmax/fmin/clamp/select, 2 exp, 4 expm1/erf/erfc). CPUs: all; the pip PoCL 3.0-rc2 runs
-        # these built-ins far below its FMA rate (measured by `vsgl-cl bench kernels`, "What-if").
-        # GPUs: none (their built-ins are hardware or near it, and more accurate).
+        # 1 fmax/fmin/clamp/select, 2 exp, 4 expm1/erf/erfc, 8 sqrt/rsqrt/fabs/any inline). CPUs:
+        # all; the pip PoCL 3.0-rc2 runs these built-ins far below its FMA rate or as calls
+        # (measured by `vsgl-cl bench kernels`, "What-if"). GPUs: none (their built-ins are
+        # hardware or near it, and more accurate).
         if plain_math is None and os.environ.get("VSGL_PLAIN_MATH"):
             plain_math = int(os.environ["VSGL_PLAIN_MATH"])
         if plain_math is None:
-            plain_math = 7 if device.type & cl.device_type.CPU else 0
-        if plain_math not in range(8):
-            raise ValueError(f"plain_math: must be a bit mask 0..7 (cl_kernels/pmath.h), got {plain_math}")
+            plain_math = 15 if device.type & cl.device_type.CPU else 0
+        if plain_math not in range(16):
+            raise ValueError(f"plain_math: must be a bit mask 0..15 (cl_kernels/pmath.h), got {plain_math}")
         self.plain_math = plain_math
         # Opt-in flushing of subnormals to zero (-cl-denorms-are-zero; option flush_subnormals, env
         # VSGL_FLUSH_SUBNORMALS=1). On x86 one subnormal lane sends a whole AVX-512 instruction

@@ -533,7 +533,8 @@ BUILTINS = {
     "native_divide": (1.0, 1.0, 1.0), "native_sin": (1.0, 0.0, 0.0),
     "plain_max": (0.5, 0.1, 0.3), "plain_min": (0.5, 0.1, 0.3), "plain_clamp": (0.5, 0.1, 0.3),
     "plain_select": (0.5, 0.1, 0.3), "plain_exp": (-1.0, 0.0, 0.0), "plain_expm1": (-1.0, 0.0, 0.0),
-    "plain_erf": (1.0, 0.5, 0.0), "plain_erfc": (1.0, 0.5, 0.0),
+    "plain_erf": (1.0, 0.5, 0.0), "plain_erfc": (1.0, 0.5, 0.0), "plain_sqrt": (1.0, 1.0, 0.0),
+    "plain_rsqrt": (1.0, 1.0, 0.0), "plain_fabs": (-1.0, 0.5, 0.0),
 }
 # pmath.h: the built-in each pm_* name stands for, its plain form, and the VSGL_PLAIN_MATH bit
 # that picks the plain form. The _from/_small forms (an expm1 or erfc whose exp factor the caller
@@ -541,14 +542,18 @@ BUILTINS = {
 # one call.
 PM_BUILTIN = {"max": "fmax", "min": "fmin", "clamp": "clamp", "select": "select", "exp": "exp", "exp_neg": "exp", "expm1": "expm1",
               "expm1_from": "expm1", "expm1_small": "expm1", "erf": "erf", "erfc": "erfc",
-              "erfc_scaled": "erfc"}   # erfc(x) s: the scaling folds into the built-in's count
+              "erfc_scaled": "erfc",   # erfc(x) s: the scaling folds into the built-in's count
+              "sqrt": "sqrt", "rsqrt": "rsqrt", "fabs": "fabs", "any": "any"}
 PLAIN_FOR = {"exp": "plain_exp", "expm1": "plain_expm1", "erf": "plain_erf", "erfc": "plain_erfc",
+             "sqrt": "plain_sqrt", "rsqrt": "plain_rsqrt", "fabs": "plain_fabs",
              "fmax": "plain_max", "fmin": "plain_min", "clamp": "plain_clamp", "select": "plain_select"}
-PLAIN_BIT = {"fmax": 1, "fmin": 1, "clamp": 1, "select": 1, "exp": 2, "expm1": 4, "erf": 4, "erfc": 4}
+PLAIN_BIT = {"fmax": 1, "fmin": 1, "clamp": 1, "select": 1, "exp": 2, "expm1": 4, "erf": 4, "erfc": 4,
+             "sqrt": 8, "rsqrt": 8, "fabs": 8}
 # eval_fn codes (bench_probe.cl) and the ranges their accuracy is checked on.
 ACCURACY_OPS = {"exp": (0, (-87.0, 88.0)), "expm1": (2, (-20.0, 20.0)), "erf": (4, (-6.0, 6.0)), "erfc": (6, (-6.0, 9.0))}
 # What-if builds of sg_shading.cl: VSGL_PLAIN_MATH masks (pmath.h), each against all built-ins.
-WHATIF = {"plain_minmax_select": 1, "plain_exp": 2, "plain_expm1_erf_erfc": 4, "plain_all": 7}
+WHATIF = {"plain_minmax_select": 1, "plain_exp": 2, "plain_expm1_erf_erfc": 4, "plain_sqrt_fabs_any": 8,
+          "plain_all": 15}
 
 
 # ============================================================================== environment
