@@ -512,7 +512,7 @@ PRESETS = {
     "quick": {"pixels": 64, "rsm": 64, "vsgls": 128, "runs": 5, "probe_ms": 6.0, "builtin_ms": 3.0,
               "numpy_runs": 3, "whatif_runs": 3, "scaling": (0.25, 0.5, 0.75, 1.0), "probe_widths": (1, 2, 4, 8, 16),
               "probe_chains": (8, 16)},
-    "full": {"pixels": 128, "rsm": 128, "vsgls": 256, "runs": 7, "probe_ms": 25.0, "builtin_ms": 10.0,
+    "full": {"pixels": 128, "rsm": 128, "vsgls": 256, "runs": 15, "probe_ms": 25.0, "builtin_ms": 10.0,
              "numpy_runs": 3, "whatif_runs": 5, "scaling": (0.25, 0.5, 0.75, 1.0), "probe_widths": (1, 2, 4, 8, 16),
              "probe_chains": (8, 16)},
 }
@@ -1534,11 +1534,15 @@ def _run(P, pipe, say, t_start, quick):
                                   clamped_emission=bool(pipe.defines["DIFFUSE_EMISSION"]))
         return {"numpy": time.perf_counter() - t0}
 
-    nt = interleave({"opencl": pipe.shade_runner(gbv, name="opencl"), "numpy": numpy_run}, P["numpy_runs"], warmup=0)
+    # a numpy run lasts ~30 OpenCL launches: each OpenCL slot is ~0.5 s of launches (their mean), so
+    # the denominator is not one launch on a noisy machine (single launches read 29-49 ms here)
+    ocl_run, ocl_reps = _filling(pipe.shade_runner(gbv, name="opencl"), 0.5, 32)
+    nt = interleave({"opencl": ocl_run, "numpy": numpy_run}, P["numpy_runs"], warmup=0)
     cl_d, cl_s = pipe.shade_outputs(gbv)
     numpy_cmp = compare_shading(np_out["v"], (cl_d, cl_s))
     numpy_res = {"pixels": int(len(valid)), "vsgls": K, "numpy_ms": _med(nt["numpy"]) * 1e3,
-                 "opencl_ms": _med(nt["opencl"]) * 1e3, "erf": _erf_funcs()[2], **numpy_cmp}
+                 "opencl_ms": _med(nt["opencl"]) * 1e3, "opencl_launches_per_run": ocl_reps, "erf": _erf_funcs()[2],
+                 **numpy_cmp}
 
     say("scaling: shading time against pixels and against VSGL count")
     sizes = sorted({max(rt.vw, int(round(fr * pipe.gb["npix"]))) for fr in P["scaling"]})
@@ -1678,7 +1682,8 @@ def table(res: dict) -> str:
           f"t = {sc['vsgls']['intercept']:.3g} + {sc['vsgls']['slope']:.3g} x, R^2 = {sc['vsgls']['r2']:.4f}", "",
           "## numpy float32 vs OpenCL (same inputs)", "",
           f"{nres['pixels']} pixels x {nres['vsgls']} VSGLs: numpy {nres['numpy_ms']:.1f} ms (erf from {nres['erf']}), "
-          f"OpenCL {nres['opencl_ms']:.2f} ms; max relative difference diffuse {nres['max_rel_diff_diffuse']:.2e}, "
+          f"OpenCL {nres['opencl_ms']:.2f} ms (mean of {nres['opencl_launches_per_run']} launches per run); "
+          f"max relative difference diffuse {nres['max_rel_diff_diffuse']:.2e}, "
           f"glossy {nres['max_rel_diff_glossy']:.2e}.", "",
           f"## Built-ins on this device (VW = {res['builtin_vector_width']}; ns per call per lane, device-wide; "
           "FMA-eq = the cost in plain a*b + c FMAs measured beside it)", "",
