@@ -58,8 +58,8 @@ PLAIN real plain_clamp(real x, float lo, float hi) { return plain_clamp(x, (real
    PoCLs' built-ins execute (rsqrt there: vsqrtps, then 1 / it), fabs clears the sign bit, any()
    ORs the lanes' sign bits in a tree. sqrt of VW lanes: the x86 builtin where the ISA has it
    (the device compiler defines __AVX512F__ / __AVX__ for the host CPU; llvm.sqrt per lane was
-   re-vectorised only 4 lanes wide), the built-in elsewhere. */
-PLAIN float plain_sqrt(float x) { return __builtin_sqrtf(x); }
+   re-vectorised only 4 lanes wide and ran slower), the built-in elsewhere. */
+PLAIN float plain_sqrt(float x) { return sqrt(x); }   /* scalar: no hot loop calls it */
 #if VW == 16 && defined(__AVX512F__)
 PLAIN real plain_sqrt(real x) { return __builtin_ia32_sqrtps512(x, 4); }   /* 4: current rounding mode */
 #elif VW == 8 && defined(__AVX__)
