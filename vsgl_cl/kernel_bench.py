@@ -513,7 +513,7 @@ PRESETS = {
               "numpy_runs": 3, "whatif_runs": 3, "scaling": (0.25, 0.5, 0.75, 1.0), "probe_widths": (1, 2, 4, 8, 16),
               "probe_chains": (8, 16)},
     "full": {"pixels": 128, "rsm": 128, "vsgls": 256, "runs": 15, "probe_ms": 25.0, "builtin_ms": 10.0,
-             "numpy_runs": 3, "whatif_runs": 5, "scaling": (0.25, 0.5, 0.75, 1.0), "probe_widths": (1, 2, 4, 8, 16),
+             "numpy_runs": 5, "whatif_runs": 5, "scaling": (0.25, 0.5, 0.75, 1.0), "probe_widths": (1, 2, 4, 8, 16),
              "probe_chains": (8, 16)},
 }
 TARGETS = {"shading_vs_fma_probe": (">=", 0.15), "vsgl_vs_vpl_cost": ("<=", 1.3), "opencl_vs_numpy": (">=", 30.0),
