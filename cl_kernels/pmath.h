@@ -58,10 +58,14 @@ PLAIN real plain_clamp(real x, float lo, float hi) { return plain_clamp(x, (real
    PoCLs' built-ins execute (rsqrt there: vsqrtps, then 1 / it), fabs clears the sign bit, any()
    ORs the lanes' sign bits in a tree. sqrt of VW lanes: the x86 builtin where the ISA has it
    (the device compiler defines __AVX512F__ / __AVX__ for the host CPU; llvm.sqrt per lane was
-   re-vectorised only 4 lanes wide and ran slower), the built-in elsewhere. */
-PLAIN float plain_sqrt(float x) { return sqrt(x); }   /* scalar: no hot loop calls it */
+   re-vectorised only 4 lanes wide and ran slower), the built-in elsewhere. Under
+   -cl-fast-relaxed-math the built-in sqrt may be relaxed and these are not: images then differ
+   (up to 3e-6 relative, measured). */
+PLAIN float plain_sqrt(float x) { return sqrt(x); }   /* scalar builds: once per texel at most */
 #if VW == 16 && defined(__AVX512F__)
 PLAIN real plain_sqrt(real x) { return __builtin_ia32_sqrtps512(x, 4); }   /* 4: current rounding mode */
+#elif VW == 16 && defined(__AVX__)
+PLAIN real plain_sqrt(real x) { return (real)(__builtin_ia32_sqrtps256(x.lo), __builtin_ia32_sqrtps256(x.hi)); }
 #elif VW == 8 && defined(__AVX__)
 PLAIN real plain_sqrt(real x) { return __builtin_ia32_sqrtps256(x); }
 #elif VW > 1
@@ -77,6 +81,18 @@ PLAIN int plain_any(int2 m) { return (m.x | m.y) < 0; }
 PLAIN int plain_any(int4 m) { return plain_any(m.lo | m.hi); }
 PLAIN int plain_any(int8 m) { return plain_any(m.lo | m.hi); }
 PLAIN int plain_any(int16 m) { return plain_any(m.lo | m.hi); }
+/* mapped here, not with the other names below: the plain forms of the other groups use them */
+#if VSGL_PLAIN_MATH & PM_INLINE
+#define pm_sqrt plain_sqrt
+#define pm_rsqrt plain_rsqrt
+#define pm_fabs plain_fabs
+#define pm_any plain_any
+#else
+#define pm_sqrt sqrt
+#define pm_rsqrt rsqrt
+#define pm_fabs fabs
+#define pm_any any
+#endif
 
 /* exp: Cody-Waite reduction x = n ln2 + r (n by the 1.5 * 2^23 rounding trick, no rint()), the
    Cephes expf polynomial on |r| <= ln2/2, 2^n as two exponent-bit factors (n up to 128).
@@ -133,7 +149,7 @@ PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS)
         return p * (x * x) + x;                                                                    \
     }                                                                                              \
     PLAIN T plain_expm1_from(T x, T ex) {                                                          \
-        return plain_select(ex - 1.0f, plain_expm1_small(x), plain_fabs(x) < PM_EXPM1_SERIES_MAX);  \
+        return plain_select(ex - 1.0f, plain_expm1_small(x), pm_fabs(x) < PM_EXPM1_SERIES_MAX);     \
     }                                                                                              \
     PLAIN T plain_expm1(T x) { return plain_expm1_from(x, plain_exp(x)); }
 PLAIN_EXPM1(float)
@@ -195,7 +211,7 @@ PLAIN_EXPM1(real)
 #define PM_ANY1(m) (m)
 PLAIN_ERF(float, PM_ANY1)
 #if VW > 1
-PLAIN_ERF(real, plain_any)
+PLAIN_ERF(real, pm_any)
 #endif
 
 /* The names the kernels call. */
@@ -209,17 +225,6 @@ PLAIN_ERF(real, plain_any)
 #define pm_min fmin
 #define pm_clamp clamp
 #define pm_select select
-#endif
-#if VSGL_PLAIN_MATH & PM_INLINE
-#define pm_sqrt plain_sqrt
-#define pm_rsqrt plain_rsqrt
-#define pm_fabs plain_fabs
-#define pm_any plain_any
-#else
-#define pm_sqrt sqrt
-#define pm_rsqrt rsqrt
-#define pm_fabs fabs
-#define pm_any any
 #endif
 #if VSGL_PLAIN_MATH & PM_EXP
 #define pm_exp plain_exp

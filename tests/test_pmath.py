@@ -152,7 +152,10 @@ def test_inline_forms_are_the_built_ins_bit_for_bit(vw):
         cl.enqueue_copy(rt.queue, h, b)
         got.append(h[:len(x)])
     s, r, ps, pr, a, pa = got
-    for want, have in ((s, ps), (r, pr), (a, pa)):
+    # rsqrt may be 2 ulp off in OpenCL; PoCL's is 1 / sqrt, which plain_rsqrt reproduces
+    pocl = "Portable Computing Language" in rt.device.platform.name
+    pairs = ((s, ps), (r, pr), (a, pa)) if pocl else ((s, ps), (a, pa))
+    for want, have in pairs:
         nan = np.isnan(want)
         assert np.array_equal(nan, np.isnan(have))
         assert np.array_equal(want[~nan].view(np.int32), have[~nan].view(np.int32))
@@ -170,18 +173,17 @@ def test_inline_forms_are_the_built_ins_bit_for_bit(vw):
 @pytest.mark.parametrize("program", ["sg_shading", "vpl_gather"])
 def test_inline_forms_leave_the_shading_bit_for_bit(program):
     """The default CPU build (VSGL_PLAIN_MATH=15) shades exactly as the build without PM_INLINE
-    (7, the previous default): same sg_shade / vpl_gather outputs to the bit on cornell_glossy."""
+    (7, the previous default): same sg_shade / vpl_gather outputs to the bit on cornell_glossy.
+    (Programs are cached per mask: Runtime.base_defines holds it.)"""
     from vsgl_cl import kernel_bench as kb
 
     pipe = kb.Pipeline(dict(kb.PRESETS["quick"], pixels=32, rsm=32, vsgls=64))
+    rt, gb = pipe.rt, pipe.gb
+    default = rt.plain_math
     try:
-        rt, gb = pipe.rt, pipe.gb
-        assert rt.plain_math == 15
         outs = []
         for mask in (7, 15):
             rt.plain_math = mask
-            rt._programs.clear()
-            rt._kernels.clear()
             if program == "sg_shading":
                 from vsgl_cl.shading import shade
                 d, s = shade(rt, gb, pipe.renderer._materials, pipe.vsgl_buf, pipe.vsgl_count, pipe.defines)
@@ -192,5 +194,5 @@ def test_inline_forms_leave_the_shading_bit_for_bit(program):
         for a, b in zip(*outs):
             assert a.max() > 0 and np.array_equal(a.view(np.int32), b.view(np.int32))
     finally:
-        rt.plain_math = 15
+        rt.plain_math = default
         pipe.close()

@@ -18,7 +18,7 @@ generation (VSGLs/s), VSGL shading and the VPL gather (pixel-light pairs/s), dir
 - ``vsgl_vs_vpl_cost``: VSGL shading time / VPL gather time at equal light count.
 - ``opencl_vs_numpy``: `numpy_shade` (vectorised numpy float32, the same math, each term only
   for the pixels whose rho_d or k_s keeps it, as the kernel skips it per VW-pixel group) time /
-  OpenCL shading time, same inputs, same process.
+  OpenCL shading time (the mean of ~0.5 s of launches per round), same inputs, same process.
 - ``mip_vs_copy_bandwidth``: the mip reduction's bytes/s / a device copy kernel's bytes/s on the
   same number of bytes; the pyramid's bytes are the least it must move (`Pipeline.mip_bytes`:
   level 0 read once, every coarser level written once).
@@ -31,9 +31,10 @@ plain-arithmetic forms of cl_kernels/pmath.h (cost, accuracy, and sg_shading.cl 
 built with each VSGL_PLAIN_MATH mask against all built-ins), and a cost model of the shading loop
 (op counts x measured op costs).
 
-Everything is measured with warm-up, >= 5 timed runs (3 for the numpy and what-if comparisons)
-and medians; quantities that form a ratio are measured interleaved, run
-by run, so a drift in the machine's load affects both alike."""
+Everything is measured with warm-up and medians of interleaved rounds (quick: 5, numpy and
+what-if 3; full: 15, numpy and what-if 5); quantities that form a ratio are measured interleaved,
+round by round, so a drift in the machine's load affects both alike, and launches much shorter
+than their partner are repeated to a comparable length (their mean per round)."""
 from __future__ import annotations
 
 import copy as _copy
@@ -553,7 +554,7 @@ PLAIN_BIT = {"fmax": 1, "fmin": 1, "clamp": 1, "select": 1, "exp": 2, "expm1": 4
 ACCURACY_OPS = {"exp": (0, (-87.0, 88.0)), "expm1": (2, (-20.0, 20.0)), "erf": (4, (-6.0, 6.0)), "erfc": (6, (-6.0, 9.0))}
 # What-if builds of sg_shading.cl: VSGL_PLAIN_MATH masks (pmath.h), each against all built-ins.
 WHATIF = {"plain_minmax_select": 1, "plain_exp": 2, "plain_expm1_erf_erfc": 4, "plain_sqrt_fabs_any": 8,
-          "plain_all": 15}
+          "plain_all_but_sqrt_fabs_any": 7, "plain_all": 15}
 
 
 # ============================================================================== environment
@@ -1682,7 +1683,7 @@ def table(res: dict) -> str:
           f"t = {sc['vsgls']['intercept']:.3g} + {sc['vsgls']['slope']:.3g} x, R^2 = {sc['vsgls']['r2']:.4f}", "",
           "## numpy float32 vs OpenCL (same inputs)", "",
           f"{nres['pixels']} pixels x {nres['vsgls']} VSGLs: numpy {nres['numpy_ms']:.1f} ms (erf from {nres['erf']}), "
-          f"OpenCL {nres['opencl_ms']:.2f} ms (mean of {nres['opencl_launches_per_run']} launches per run); "
+          f"OpenCL {nres['opencl_ms']:.2f} ms (mean of {nres.get('opencl_launches_per_run', 1)} launches per run); "
           f"max relative difference diffuse {nres['max_rel_diff_diffuse']:.2e}, "
           f"glossy {nres['max_rel_diff_glossy']:.2e}.", "",
           f"## Built-ins on this device (VW = {res['builtin_vector_width']}; ns per call per lane, device-wide; "
