@@ -19,23 +19,28 @@ __kernel void k(__global const float *x, __global float *e, __global float *en, 
 }"""
 
 
-def _run(x, vw):
+def _launch(src, vw, mask, inputs, outputs):
+    """Build `src` (kernel `k`) at VW = `vw` with VSGL_PLAIN_MATH = `mask` and run it over
+    len(inputs[0]) // vw work-items, the input arrays then one buffer per (shape, dtype) of
+    `outputs` as its arguments. Returns (runtime, output arrays)."""
     rt = Runtime(vector_width=vw)
-    x = np.ascontiguousarray(x, np.float32)
-    n = -(-len(x) // 16) * 16
-    xp = np.zeros(n, np.float32)
+    prog = cl.Program(rt.context, src).build(options=rt.build_options({"VW": vw, "VSGL_PLAIN_MATH": mask}))
+    outs = [rt.buffer(nbytes=int(np.prod(shape)) * np.dtype(dt).itemsize) for shape, dt in outputs]
+    prog.k(rt.queue, (len(inputs[0]) // vw,), None, *[rt.buffer(a) for a in inputs], *outs)
+    return rt, [rt.read(b, shape, dt) for b, (shape, dt) in zip(outs, outputs)]
+
+
+def _padded(x):
+    """x as float32, zero-padded to a multiple of 16 values (every VW)."""
+    xp = np.zeros(-(-len(x) // 16) * 16, np.float32)
     xp[:len(x)] = x
-    prog = cl.Program(rt.context, SRC).build(options=rt.build_options({"VW": vw, "VSGL_PLAIN_MATH": 7}))
-    mf = cl.mem_flags
-    src = cl.Buffer(rt.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=xp)
-    outs = [cl.Buffer(rt.context, mf.WRITE_ONLY, 4 * n) for _ in range(4)]
-    prog.k(rt.queue, (n // vw,), None, src, *outs)
-    res = []
-    for b in outs:
-        h = np.empty(n, np.float32)
-        cl.enqueue_copy(rt.queue, h, b)
-        res.append(h[:len(x)])
-    return res
+    return xp
+
+
+def _run(x, vw):
+    xp = _padded(x)
+    _, res = _launch(SRC, vw, 7, [xp], [((len(xp),), np.float32)] * 4)
+    return [r[:len(x)] for r in res]
 
 
 @pytest.mark.parametrize("vw", [1, 16])
@@ -132,26 +137,15 @@ def test_inline_forms_are_the_built_ins_bit_for_bit(vw):
     x = np.concatenate([rng.uniform(0, 10, 40000), np.logspace(-45, 38.5, 40000), -rng.uniform(0, 10, 2000),
                         f32.tiny * rng.uniform(0, 1, 4000), [0.0, -0.0, np.inf, -np.inf, np.nan, f32.max, f32.tiny,
                                                             np.float32(1e-45)]]).astype(np.float32)
-    n = -(-len(x) // 16) * 16
-    xp = np.zeros(n, np.float32)
-    xp[:len(x)] = x
+    xp = _padded(x)
+    n = len(xp)
     lanes = np.zeros((n // vw, vw), np.int32)   # row j: lanes set at random, j % (vw + 1) of them
     for j in range(len(lanes)):
         lanes[j, rng.permutation(vw)[: j % (vw + 1)]] = -1
-    rt = Runtime(vector_width=vw)
-    prog = cl.Program(rt.context, INLINE_SRC).build(options=rt.build_options({"VW": vw, "VSGL_PLAIN_MATH": 15}))
-    mf = cl.mem_flags
-    bx = cl.Buffer(rt.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=xp)
-    bm = cl.Buffer(rt.context, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=lanes.reshape(-1))
-    outs = [cl.Buffer(rt.context, mf.WRITE_ONLY, 4 * n) for _ in range(6)]
-    anys = [cl.Buffer(rt.context, mf.WRITE_ONLY, 4 * (n // vw)) for _ in range(2)]
-    prog.k(rt.queue, (n // vw,), None, bx, bm, *outs, *anys)
-    got = []
-    for b in outs:
-        h = np.empty(n, np.float32)
-        cl.enqueue_copy(rt.queue, h, b)
-        got.append(h[:len(x)])
-    s, r, ps, pr, a, pa = got
+    rt, res = _launch(INLINE_SRC, vw, 15, [xp, lanes.reshape(-1)],
+                      [((n,), np.float32)] * 6 + [((n // vw,), np.int32)] * 2)
+    s, r, ps, pr, a, pa = (v[:len(x)] for v in res[:6])
+    ab, ap = res[6:]
     # rsqrt may be 2 ulp off in OpenCL; PoCL's is 1 / sqrt, which plain_rsqrt reproduces
     pocl = "Portable Computing Language" in rt.device.platform.name
     pairs = ((s, ps), (r, pr), (a, pa)) if pocl else ((s, ps), (a, pa))
@@ -161,9 +155,6 @@ def test_inline_forms_are_the_built_ins_bit_for_bit(vw):
         assert np.array_equal(want[~nan].view(np.int32), have[~nan].view(np.int32))
     assert np.isnan(s[x < 0]).all() and np.array_equal(a.view(np.int32), np.abs(x).view(np.int32))
     if vw > 1:
-        ab, ap = (np.empty(n // vw, np.int32) for _ in range(2))
-        cl.enqueue_copy(rt.queue, ab, anys[0])
-        cl.enqueue_copy(rt.queue, ap, anys[1])
         want = (lanes < 0).any(1)
         assert want.sum() > 0 and (~want).sum() > 0
         np.testing.assert_array_equal(ap != 0, want)
