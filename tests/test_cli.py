@@ -106,8 +106,9 @@ def test_unknown_method(capsys, scene_file, out_dir):
 @pytest.mark.parametrize("flag, value", [
     ("--rsm", "0"), ("--rsm", "abc"), ("--rsm", "100"), ("--rsm", "-8"), ("--rsm", "8192"),
     ("--vsgls", "0"), ("--spp", "1.5"), ("--seed", "-1"), ("--seed", "x"), ("--emission", "cosine"),
+    ("--resolution", "0"), ("--resolution", "8x"), ("--resolution", "8x8x8"), ("--resolution", "9000x8"),
 ], ids=["rsm-0", "rsm-abc", "rsm-100", "rsm-negative", "rsm-too-big", "vsgls-0", "spp-fraction",
-        "seed-negative", "seed-abc", "emission-unknown"])
+        "seed-negative", "seed-abc", "emission-unknown", "res-0", "res-8x", "res-3d", "res-too-big"])
 def test_bad_option_names_the_flag(capsys, scene_file, out_dir, flag, value):
     rc, out, err = _run_inproc(capsys, ["render", scene_file, flag, value, "-o", out_dir / "x.exr"])
     assert rc == 2
@@ -202,6 +203,14 @@ def test_render_with_options(capsys, scene_file, out_dir):
                                         out_dir / "o.exr"])
     assert rc == 0, err
     assert io.read_exr(out_dir / "o.exr")["image"].shape == (16, 16, 3)
+
+
+@pytest.mark.parametrize("spec, size", [("8", (8, 8)), ("12x5", (12, 5))])
+def test_render_resolution_overrides_the_camera(capsys, scene_file, out_dir, spec, size):
+    rc, out, err = _run_inproc(capsys, ["render", scene_file, "--resolution", spec, "-q", "-o", out_dir / "s.exr"])
+    assert rc == 0, err
+    img = io.read_exr(out_dir / "s.exr")["image"]
+    assert img.shape == (size[1], size[0], 3) and img.max() > 0   # (H, W, 3); the scene's own is 16 x 16
 
 
 def test_devices_lists_one(capsys):

@@ -4,6 +4,7 @@ Bad input exits 2 with one line `error: ...` on stderr and writes no file."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -25,6 +26,20 @@ class _Parser(argparse.ArgumentParser):
 
 class _UsageError(Exception):
     pass
+
+
+def _resolution(v):
+    """'N' (square) or 'WxH', each 1..8192 as in SCENE_FORMAT.md's camera.resolution."""
+    parts = str(v).lower().split("x")
+    try:
+        w, h = (int(parts[0]), int(parts[0])) if len(parts) == 1 else (int(parts[0]), int(parts[1]))
+        if len(parts) > 2:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be N or WxH, got {v!r}") from None
+    if not (1 <= w <= 8192 and 1 <= h <= 8192):
+        raise argparse.ArgumentTypeError(f"width and height must be 1..8192, got {v!r}")
+    return w, h
 
 
 def _positive(v):
@@ -52,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--device", default=None, help="OpenCL device: 'P:D' from `vsgl-cl devices`, 'cpu', 'gpu' "
                                                   "or a name substring (default: PYOPENCL_CTX, else the fastest CPU)")
     r.add_argument("--png", action="store_true", help="also write a tone-mapped PNG preview beside the EXR")
+    r.add_argument("--resolution", type=_resolution, default=None, metavar="N|WxH",
+                   help="image size, overriding the scene camera's (e.g. 64 for a quick preview)")
     r.add_argument("--vsgls", type=_positive, default=None, help="VSGL count (vsgl_count)")
     r.add_argument("--rsm", type=_positive, default=None, help="RSM resolution per face (power of two)")
     r.add_argument("--sampling", choices=SAMPLING_MODES, default=None, help="VSGL sampling mode")
@@ -110,6 +127,9 @@ def _render(a) -> int:
     from .scene import load_scene
 
     scene = load_scene(a.scene)
+    if a.resolution is not None:
+        scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=a.resolution[0],
+                                                                      height=a.resolution[1]))
     out = a.output or f"{scene.name}.exr"
     ext = os.path.splitext(out)[1].lower()
     if ext not in (".exr", ".png"):
