@@ -43,8 +43,14 @@ typedef CAT(int, VW) rmask;
 
 /* Every device function is forced inline (PoCL's own `inline` is only a hint): left to itself,
    PoCL 3.0/3.1 keeps large callees (shade_lobe, sg_hemi_factor) as calls that pass their structs
-   (sg_frame: ~25 vectors) through the stack, and sg_shade ran 10-14% slower. */
+   (sg_frame: ~25 vectors) through the stack, and sg_shade ran 10-14% slower.
+   -DVSGL_NO_FORCE_INLINE (with -cl-opt-disable) keeps them as calls, for the Oclgrind simulator
+   (tests/test_oclgrind.py), whose interpreter lacks the intrinsics that inlining emits. */
+#ifdef VSGL_NO_FORCE_INLINE
+#define INLINE static inline
+#else
 #define INLINE __attribute__((always_inline)) inline
+#endif
 
 #include "pmath.h"
 

@@ -2,7 +2,8 @@
 
 Device choice (`choose_device`): an explicit spec, else `PYOPENCL_CTX` if set, else the fastest
 CPU device present, preferring the newest PoCL (PLATFORM_NOTES.md: the pip PoCL 3.0-rc2 runs the
-`fma()`/`mad()` built-ins about 10x slower than Debian's PoCL 3.1).
+`fma()`/`mad()` built-ins about 10x slower than Debian's PoCL 3.1). The Oclgrind simulator (a
+kernel checker: README, "Checking the kernels with Oclgrind") is used only when named.
 """
 from __future__ import annotations
 
@@ -71,10 +72,22 @@ def _pocl_version(platform) -> tuple:
     return (int(m.group(1)), int(m.group(2)), rc)
 
 
+def is_simulator(device) -> bool:
+    """Oclgrind, the OpenCL simulator (it reports every device type, GPU and CPU included)."""
+    return "oclgrind" in device.platform.name.lower()
+
+
+# Build options for Oclgrind 21.10, whose interpreter lacks llvm.experimental.noalias.scope.decl
+# (emitted where restrict pointers or struct returns are inlined) and llvm.bitreverse (emitted by
+# the optimiser): no restrict, no forced inlining (common.h), no optimisation.
+SIMULATOR_OPTIONS = ("-Drestrict=", "-DVSGL_NO_FORCE_INLINE", "-cl-opt-disable")
+
+
 def _score(platform, device) -> tuple:
-    """Higher is faster for our kernels: CPU first (the default), newest PoCL, more cores."""
+    """Higher is faster for our kernels: never a simulator unless asked for by name, CPU first
+    (the default), newest PoCL, more cores."""
     is_cpu = bool(device.type & cl.device_type.CPU)
-    return (is_cpu, _pocl_version(platform), device.max_compute_units)
+    return (not is_simulator(device), is_cpu, _pocl_version(platform), device.max_compute_units)
 
 
 def choose_device(spec: str | None = None):
@@ -103,8 +116,8 @@ def choose_device(spec: str | None = None):
                 return d
         raise DeviceError(f"device: no OpenCL device {spec!r} (available: {listing})")
     kinds = {"cpu": cl.device_type.CPU, "gpu": cl.device_type.GPU}
-    if spec.lower() in kinds:
-        cand = [t for t in pairs if t[3].type & kinds[spec.lower()]]
+    if spec.lower() in kinds:   # a real one: Oclgrind reports every type
+        cand = [t for t in pairs if t[3].type & kinds[spec.lower()] and not is_simulator(t[3])]
     else:
         s = spec.lower()
         cand = [t for t in pairs if s in t[3].name.lower() or s in t[2].name.lower() or s in t[2].version.lower()]
@@ -136,8 +149,12 @@ class Runtime:
         # 256 VSGLs: sg_shading 2394 / 805 / 464 / 347 ms at VW = 1 / 4 / 8 / 16.
         if vector_width is None and os.environ.get("VSGL_VECTOR_WIDTH"):
             vector_width = int(os.environ["VSGL_VECTOR_WIDTH"])
+        # Oclgrind (is_simulator) gets the GPU build, which no PoCL runs by default: VW = 1 and the
+        # built-ins (its uninitialised-value check also misreads vloads of private arrays at VW > 1).
+        self.simulator = is_simulator(device)
+        cpu = bool(device.type & cl.device_type.CPU) and not self.simulator
         if vector_width is None:
-            vector_width = 16 if device.type & cl.device_type.CPU else 1
+            vector_width = 16 if cpu else 1
         if vector_width not in (1, 2, 4, 8, 16):
             raise ValueError(f"vector_width: must be 1, 2, 4, 8 or 16, got {vector_width}")
         self.vw = vector_width
@@ -149,7 +166,7 @@ class Runtime:
         if plain_math is None and os.environ.get("VSGL_PLAIN_MATH"):
             plain_math = int(os.environ["VSGL_PLAIN_MATH"])
         if plain_math is None:
-            plain_math = 15 if device.type & cl.device_type.CPU else 0
+            plain_math = 15 if cpu else 0
         if plain_math not in range(16):
             raise ValueError(f"plain_math: must be a bit mask 0..15 (cl_kernels/pmath.h), got {plain_math}")
         self.plain_math = plain_math
@@ -210,6 +227,8 @@ class Runtime:
             opts.append("-cl-denorms-are-zero")
         if self.fast_math:
             opts.append("-cl-fast-relaxed-math")
+        if self.simulator:
+            opts += SIMULATOR_OPTIONS
         return opts
 
     def kernel(self, program: str, name: str, defines: dict | None = None):

@@ -1,0 +1,55 @@
+"""Subprocess side of test_oclgrind.py: render each configuration on the Oclgrind simulator and on
+the default device, and print one JSON line per configuration.
+
+Run with OCL_ICD_FILENAMES naming Oclgrind's ICD library (the ICD loader reads it before the
+first OpenCL call, hence a process of its own). Before each configuration it writes the marker
+`@@config <i>` to stderr, so the parent can attribute Oclgrind's reports (also on stderr) to it.
+
+argv[1]: JSON list of {"scene": shipped scene name, "method": ..., "opts": {...}}.
+stdout: per configuration {"i": i, "aovs": {name: [finite, max |a - b| / max |b|]}}.
+"""
+import copy
+import json
+import os
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BASE = dict(rsm_resolution=8, vsgl_count=8, vpl_count=8, reference_spp=4)
+
+
+def tiny_scene(name, res=8):
+    from vsgl_cl.scene import load_scene
+
+    path = os.path.join(ROOT, "scenes", f"{name}.json")
+    with open(path, encoding="utf-8") as fh:
+        d = copy.deepcopy(json.load(fh))
+    d["camera"]["resolution"] = [res, res]
+    return load_scene(d, base_dir=os.path.dirname(path))
+
+
+def render(scene, device, method, opts):
+    from vsgl_cl import Renderer
+
+    with Renderer(scene, device=device, **{**BASE, **opts}) as r:
+        f = r.render(method)
+        return {"image": f.image, **f.aovs}, (r.runtime.vw, r.runtime.plain_math, r.runtime.simulator)
+
+
+def main():
+    for i, c in enumerate(json.loads(sys.argv[1])):
+        print(f"@@config {i}", file=sys.stderr, flush=True)
+        scene = tiny_scene(c["scene"])
+        a, build = render(scene, "oclgrind", c["method"], c.get("opts", {}))
+        b, _ = render(scene, None, c["method"], c.get("opts", {}))
+        aovs = {}
+        for k in b:
+            x, y = a[k].astype(np.float64), b[k].astype(np.float64)
+            aovs[k] = [bool(np.isfinite(x).all()), float(np.max(np.abs(x - y)) / max(np.max(np.abs(y)), 1e-30))]
+        print(json.dumps({"i": i, "build": build, "aovs": aovs}), flush=True)
+    print("@@done", file=sys.stderr, flush=True)
+
+
+if __name__ == "__main__":
+    main()

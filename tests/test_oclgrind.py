@@ -1,0 +1,189 @@
+"""Every device stage on a second OpenCL implementation, the Oclgrind simulator, with its checks on:
+out-of-bounds and unaligned accesses, invalid API calls, and (in the GPU build) uninitialised
+values. Its compiler is plain clang for SPIR, not PoCL's, and its built-ins are its own, so this
+also tests that the kernels are portable OpenCL C 1.2 and that the GPU build (VW = 1, built-ins,
+which no PoCL runs by default) gives the pipeline's images.
+
+Skipped where Oclgrind is not installed (Debian: `apt install oclgrind`; .ci/run installs it where
+it can). Tiny renders (8 x 8 pixels, RSM 8, 8 VSGLs): the simulator interprets every instruction.
+"""
+import glob
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from vsgl_cl.device import SIMULATOR_OPTIONS
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+# Relative to the largest value of the AOV on the default device: Oclgrind's built-ins (exp, erf,
+# sqrt, division) are not PoCL's, and the GPU build sums in another order than VW = 16 does.
+# Measured on the shipped scenes: at most 1.3e-5 (cornell_glossy's glossy AOV).
+TOLERANCE = 1e-4
+
+# The one report expected: pyopencl's source-cache probe asks the OpenCL 1.2 device for a 2.x
+# device property (CL_INVALID_VALUE), on every program build.
+KNOWN = ("Oclgrind - OpenCL runtime error detected", "\tFunction: clGetDeviceInfo",
+         "\tError:    CL_INVALID_VALUE", "\tFor argument 'param_name'")
+
+
+def oclgrind_icd():
+    """Path of Oclgrind's ICD library, or None."""
+    roots = ["/usr/lib", "/usr/local/lib", "/usr/lib/x86_64-linux-gnu"]
+    exe = shutil.which("oclgrind")
+    if exe:
+        roots.insert(0, os.path.join(os.path.dirname(os.path.dirname(exe)), "lib"))
+    for r in roots:
+        hits = glob.glob(os.path.join(r, "oclgrind", "liboclgrind-rt-icd.so")) + \
+            glob.glob(os.path.join(r, "liboclgrind-rt-icd.so"))
+        if hits:
+            return hits[0]
+    return None
+
+
+ICD = oclgrind_icd()
+pytestmark = pytest.mark.skipif(ICD is None, reason="Oclgrind is not installed (apt install oclgrind)")
+
+
+def reports(stderr: str) -> dict:
+    """Oclgrind's (and anyone's) stderr lines per configuration marker, the known probe removed."""
+    out, key, lines = {}, None, stderr.splitlines()
+    i = 0
+    while i < len(lines):
+        if tuple(lines[i:i + 4]) == KNOWN:
+            i += 4
+            continue
+        line = lines[i]
+        i += 1
+        if line.startswith("@@"):
+            key = line[2:]
+            out.setdefault(key, [])
+        elif line.strip():
+            out.setdefault(key, []).append(line)
+    return out
+
+
+def run_job(configs, uninitialized, env=None, timeout=900):
+    e = dict(os.environ, OCL_ICD_FILENAMES=ICD, OCLGRIND_CHECK_API="1",
+             OCLGRIND_UNINITIALIZED="1" if uninitialized else "0", **(env or {}))
+    e.pop("PYOPENCL_CTX", None)   # a platform index: Oclgrind is listed first
+    p = subprocess.run([sys.executable, os.path.join(HERE, "oclgrind_job.py"), json.dumps(configs)],
+                       env=e, capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == 0, p.stderr[-4000:]
+    rows = [json.loads(l) for l in p.stdout.splitlines() if l.startswith("{")]
+    assert len(rows) == len(configs), p.stdout + p.stderr[-4000:]
+    return rows, reports(p.stderr)
+
+
+def check(configs, rows, rep, build):
+    bad = []
+    for c, row in zip(configs, rows):
+        what = f"{c['scene']} {c['method']} {c.get('opts', {})}"
+        assert tuple(row["build"]) == build, (what, row["build"])
+        if rep.get(f"config {row['i']}"):
+            bad.append(f"{what}: Oclgrind reported\n  " + "\n  ".join(rep[f"config {row['i']}"][:12]))
+        for k, (finite, diff) in row["aovs"].items():
+            if not finite or diff > TOLERANCE:
+                bad.append(f"{what}: {k} finite={finite}, max relative difference {diff:.2e} > {TOLERANCE}")
+    assert rep.get(None, []) == [] and "done" in rep, rep
+    assert not bad, "\n".join(bad)
+
+
+SCENES = ("cornell_glossy", "point_room", "flashlight", "caustic_ring", "sun_room", "mirror_floor",
+          "diffuse_only", "mesh_torus_knot")
+OPTION_CASES = [{"vsgl_sampling": s} for s in ("mip", "modified_fis", "two")] + [
+    {"diffuse_method": "sg_cosine"}, {"glossy_method": "asg"}, {"diffuse_emission": "clamped_cosine"},
+    {"effects": "all"}, {"fast_math": True}, {"flush_subnormals": True}]
+
+
+def test_gpu_build_on_oclgrind_matches_and_is_clean():
+    """The build GPUs get (VW = 1, built-ins) on every shipped scene, every method and the shading
+    options: no Oclgrind report (uninitialised values included), images equal to the default
+    device's within TOLERANCE."""
+    configs = [{"scene": s, "method": "vsgl"} for s in SCENES]
+    configs += [{"scene": s, "method": m} for s in ("cornell_glossy", "point_room", "sun_room")
+                for m in ("vpl", "vpl_visibility")]
+    configs += [{"scene": "flashlight", "method": "reference"},
+                {"scene": "cornell_glossy", "method": "vpl", "opts": {"vpl_footprint": False}}]
+    configs += [{"scene": "cornell_glossy", "method": "vsgl", "opts": o} for o in OPTION_CASES]
+    rows, rep = run_job(configs, uninitialized=True)
+    check(configs, rows, rep, (1, 0, True))
+
+
+def test_cpu_build_on_oclgrind_matches_and_is_clean():
+    """The CPU build (VW = 16, pmath.h's plain forms) under Oclgrind's memory checks: lanes past a
+    face's or the image's end must not read or write outside the buffers. (Its uninitialised-value
+    check misreads vloads of private arrays at -O0, so it is off here.)"""
+    configs = [{"scene": s, "method": "vsgl"} for s in ("cornell_glossy", "point_room", "flashlight", "sun_room")]
+    configs += [{"scene": "cornell_glossy", "method": "vpl_visibility"},
+                {"scene": "cornell_glossy", "method": "vsgl", "opts": {"diffuse_emission": "clamped_cosine"}}]
+    rows, rep = run_job(configs, uninitialized=False, env={"VSGL_VECTOR_WIDTH": "16", "VSGL_PLAIN_MATH": "15"})
+    check(configs, rows, rep, (16, 15, True))
+
+
+BAD_KERNEL = r"""
+__kernel void past_end(__global const float *x, __global float *y, int n) {
+    int i = get_global_id(0);
+    y[i] = x[i + 1];   /* the last work-item reads x[n] */
+}
+__kernel void uninit(__global float *y) {
+    float v[2];
+    v[0] = 1.0f;
+    y[get_global_id(0)] = v[get_global_id(0) & 1];
+}
+"""
+
+
+def test_the_checks_catch_a_bad_kernel(tmp_path):
+    """The same harness flags an out-of-bounds read and an uninitialised value, so a clean run
+    above means something."""
+    script = tmp_path / "bad.py"
+    script.write_text(f"""
+import sys, numpy as np, pyopencl as cl
+sys.path.insert(0, {os.path.dirname(HERE)!r})
+from vsgl_cl.device import Runtime
+rt = Runtime("oclgrind")
+prg = cl.Program(rt.context, {BAD_KERNEL!r}).build(options=rt.build_options(rt.base_defines))
+x = rt.buffer(np.ones(4, np.float32))
+y = rt.buffer(nbytes=16)
+for name, args in (("past_end", (x, y, np.int32(4))), ("uninit", (y,))):
+    print("@@config " + name, file=sys.stderr, flush=True)
+    getattr(prg, name)(rt.queue, (4,), None, *args)
+    rt.queue.finish()
+print("@@done", file=sys.stderr, flush=True)
+""")
+    e = dict(os.environ, OCL_ICD_FILENAMES=ICD, OCLGRIND_CHECK_API="1", OCLGRIND_UNINITIALIZED="1")
+    p = subprocess.run([sys.executable, str(script)], env=e, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    rep = reports(p.stderr)
+    assert any("Invalid read" in l for l in rep["config past_end"]), rep
+    assert any("ninitialized" in l for l in rep["config uninit"]), rep
+
+
+def test_the_simulator_is_used_only_when_named():
+    """Oclgrind reports every device type: the default choice, "cpu" and "gpu" must not pick it;
+    its name does, with the GPU build and the simulator's build options."""
+    code = """
+import json
+from vsgl_cl import device
+rt = device.Runtime("oclgrind")
+try:
+    gpu = device.choose_device("gpu").platform.name
+except device.DeviceError:
+    gpu = None
+print(json.dumps({"default": device.choose_device().platform.name, "cpu": device.choose_device("cpu").platform.name,
+                  "gpu": gpu, "named": rt.device.platform.name, "build": [rt.vw, rt.plain_math],
+                  "options": rt.build_options(rt.base_defines)}))
+"""
+    e = dict(os.environ, OCL_ICD_FILENAMES=ICD)
+    e.pop("PYOPENCL_CTX", None)
+    p = subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    assert r["named"] == "Oclgrind" and r["build"] == [1, 0]
+    assert "Oclgrind" not in (r["default"], r["cpu"], r["gpu"]), r
+    assert set(SIMULATOR_OPTIONS) <= set(r["options"])
