@@ -5,7 +5,8 @@ Run with OCL_ICD_FILENAMES naming Oclgrind's ICD library (the ICD loader reads i
 first OpenCL call, hence a process of its own). Before each configuration it writes the marker
 `@@config <i>` to stderr, so the parent can attribute Oclgrind's reports (also on stderr) to it.
 
-argv[1]: JSON list of {"scene": shipped scene name, "method": ..., "opts": {...}}.
+argv[1]: JSON list of {"scene": shipped scene name, "method": ..., "opts": {...}, "res": [w, h]}
+(default 8 x 8; options over BASE).
 stdout: per configuration {"i": i, "aovs": {name: [finite, max |a - b| / max |b|]}}.
 """
 import copy
@@ -19,13 +20,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE = dict(rsm_resolution=8, vsgl_count=8, vpl_count=8, reference_spp=4)
 
 
-def tiny_scene(name, res=8):
+def tiny_scene(name, width=8, height=8):
     from vsgl_cl.scene import load_scene
 
     path = os.path.join(ROOT, "scenes", f"{name}.json")
     with open(path, encoding="utf-8") as fh:
         d = copy.deepcopy(json.load(fh))
-    d["camera"]["resolution"] = [res, res]
+    d["camera"]["resolution"] = [width, height]
     return load_scene(d, base_dir=os.path.dirname(path))
 
 
@@ -40,7 +41,7 @@ def render(scene, device, method, opts):
 def main():
     for i, c in enumerate(json.loads(sys.argv[1])):
         print(f"@@config {i}", file=sys.stderr, flush=True)
-        scene = tiny_scene(c["scene"])
+        scene = tiny_scene(c["scene"], *c.get("res", (8, 8)))
         a, build = render(scene, "oclgrind", c["method"], c.get("opts", {}))
         b, _ = render(scene, None, c["method"], c.get("opts", {}))
         aovs = {}

@@ -109,18 +109,28 @@ def test_gpu_build_on_oclgrind_matches_and_is_clean():
                 for m in ("vpl", "vpl_visibility")]
     configs += [{"scene": "flashlight", "method": "reference"},
                 {"scene": "cornell_glossy", "method": "vpl", "opts": {"vpl_footprint": False}}]
-    configs += [{"scene": "cornell_glossy", "method": "vsgl", "opts": o} for o in OPTION_CASES]
+    configs += [{"scene": "cornell_glossy", "method": "vsgl", "opts": o} for o in OPTION_CASES] + RAGGED
     rows, rep = run_job(configs, uninitialized=True)
     check(configs, rows, rep, (1, 0, True))
 
 
+# Pixel and texel counts that are not multiples of 16 (padded lanes), a 2 x 2 RSM face (4 texels:
+# one partial work-item), a single pixel, one VSGL, a one-row image.
+RAGGED = [{"scene": "cornell_glossy", "method": "vsgl", "res": [9, 7], "opts": {"rsm_resolution": 2, "vsgl_count": 3}},
+          {"scene": "point_room", "method": "vsgl", "res": [5, 3], "opts": {"rsm_resolution": 4, "vsgl_count": 5}},
+          {"scene": "cornell_glossy", "method": "vpl_visibility", "res": [9, 7], "opts": {"rsm_resolution": 2}},
+          {"scene": "sun_room", "method": "vsgl", "res": [1, 1], "opts": {"rsm_resolution": 2, "vsgl_count": 1}},
+          {"scene": "flashlight", "method": "vsgl", "res": [17, 1], "opts": {"vsgl_sampling": "two", "rsm_resolution": 4}}]
+
+
 def test_cpu_build_on_oclgrind_matches_and_is_clean():
     """The CPU build (VW = 16, pmath.h's plain forms) under Oclgrind's memory checks: lanes past a
-    face's or the image's end must not read or write outside the buffers. (Its uninitialised-value
+    face's or the image's end (RAGGED) must not read or write outside the buffers. (Its uninitialised-value
     check misreads vloads of private arrays at -O0, so it is off here.)"""
     configs = [{"scene": s, "method": "vsgl"} for s in ("cornell_glossy", "point_room", "flashlight", "sun_room")]
     configs += [{"scene": "cornell_glossy", "method": "vpl_visibility"},
                 {"scene": "cornell_glossy", "method": "vsgl", "opts": {"diffuse_emission": "clamped_cosine"}}]
+    configs += RAGGED
     rows, rep = run_job(configs, uninitialized=False, env={"VSGL_VECTOR_WIDTH": "16", "VSGL_PLAIN_MATH": "15"})
     check(configs, rows, rep, (16, 15, True))
 
