@@ -14,7 +14,8 @@
    Differences from the built-ins, all outside the values the kernels pass:
    - pm_max(a, b) = a > b ? a : b: a NaN `a` gives b, as fmax does, but a NaN `b` gives NaN, so
      the possibly-NaN operand goes first;
-   - pm_exp flushes results below FLT_MIN (x < -87.34) to 0 instead of returning denormals. */
+   - pm_exp flushes results below FLT_MIN (x < -87.34) to 0 instead of returning denormals, and
+     in finite-math builds (-cl-fast-relaxed-math) overflows to FLT_MAX (PM_INF), not +inf. */
 #ifndef VSGL_PMATH_H
 #define VSGL_PMATH_H
 
@@ -27,6 +28,15 @@
 #define PM_INLINE 8
 
 #define PLAIN __attribute__((overloadable)) INLINE
+
+/* +inf, or FLT_MAX in finite-math builds (-cl-fast-relaxed-math): there infinities are undefined
+   behaviour, which newer clangs (Intel's OpenCL CPU runtime 2026) warn about, so an overflow
+   saturates at FLT_MAX instead. */
+#if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
+#define PM_INF FLT_MAX
+#else
+#define PM_INF INFINITY
+#endif
 
 /* max / min / select by one compare and one blend. */
 #define PLAIN_MINMAX(T, M)                                                                          \
@@ -45,9 +55,11 @@ PLAIN real plain_clamp(real x, float lo, float hi) { return plain_clamp(x, (real
 #if VW == 1
 #define PM_AS_INTS(x) as_int(x)
 #define PM_AS_REALS(x) as_float(x)
+#define PM_TO_REALS(i) ((float)(i))
 #else
 #define PM_AS_INTS(x) CAT(as_int, VW)(x)
 #define PM_AS_REALS(x) CAT(as_float, VW)(x)
+#define PM_TO_REALS(i) CAT(convert_float, VW)(i)
 #endif
 
 /* sqrt, fabs and any() inline. The pip PoCL 3.0-rc2 leaves these built-ins (and rsqrt) out of
@@ -99,10 +111,17 @@ PLAIN int plain_any(int16 m) { return plain_any(m.lo | m.hi); }
    plain_exp_neg: the same for x <= 0 (exact for any x up to 88), where n >= -126 fits one
    exponent-bit factor and nothing overflows: bit-identical to plain_exp there (the power-of-two
    product rounds once either way), about a quarter fewer operations. The kernels' Gaussians and
-   e^-lam call it. */
-#define PLAIN_EXP(T, I, ASI, ASR)                                                                   \
+   e^-lam call it. Under -cl-fast-relaxed-math the compiler may reassociate (x + C) - C into x,
+   which undoes the rounding (Intel's OpenCL CPU runtime does: exp 65% off), so there n is read
+   from t's bits instead: the same integer, exactly (PM_EXP_N). */
+#ifdef __FAST_RELAXED_MATH__
+#define PM_EXP_N(t, ASI, CVT) CVT(ASI(t) - 0x4B400000)
+#else
+#define PM_EXP_N(t, ASI, CVT) ((t) - 12582912.0f)
+#endif
+#define PLAIN_EXP(T, I, ASI, ASR, CVT)                                                              \
     PLAIN T plain_exp_mantissa(T xc, T t) {   /* e^xc / 2^n, t = xc log2(e) + 1.5 * 2^23 */       \
-        T n = t - 12582912.0f;                                                                     \
+        T n = PM_EXP_N(t, ASI, CVT);                                                               \
         T r = xc - n * 0.693359375f;                                                               \
         r = r - n * -2.12194440e-4f;                                                               \
         T p = 1.9875691500e-4f;                                                                    \
@@ -120,7 +139,7 @@ PLAIN int plain_any(int16 m) { return plain_any(m.lo | m.hi); }
         I h = ni >> 1;                                                                             \
         T y = plain_exp_mantissa(xc, t) * ASR((h + 127) << 23) * ASR((ni - h + 127) << 23);        \
         y = plain_select(y, (T)(0.0f), x < -87.33654f);                                            \
-        return plain_select(y, (T)(INFINITY), x > 88.72283f);                                      \
+        return plain_select(y, (T)(PM_INF), x > 88.72283f);                                        \
     }                                                                                              \
     PLAIN T plain_exp_neg(T x) {                                                                   \
         T xc = plain_max(x, -87.33654f);                                                           \
@@ -128,9 +147,9 @@ PLAIN int plain_any(int16 m) { return plain_any(m.lo | m.hi); }
         T y = plain_exp_mantissa(xc, t) * ASR((ASI(t) - 0x4B400000 + 127) << 23);                  \
         return plain_select(y, (T)(0.0f), x < -87.33654f);                                         \
     }
-PLAIN_EXP(float, int, as_int, as_float)
+PLAIN_EXP(float, int, as_int, as_float, (float))
 #if VW > 1
-PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS)
+PLAIN_EXP(real, rmask, PM_AS_INTS, PM_AS_REALS, PM_TO_REALS)
 #endif
 
 /* expm1: Taylor series to x^9 on |x| < ln 2 (truncation < 1.1e-8 relative; plain_expm1_small,

@@ -32,6 +32,38 @@ def test_every_program_builds_without_warnings(vw, plain_math):
     assert len(rt._programs) == sum(len(v) for v in PROGRAMS.values())
 
 
+def test_a_real_compiler_warning_still_warns(tmp_path, monkeypatch):
+    """The build log is judged by device.compiler_messages, not by pyopencl: a warning about the
+    source (here clang's literal conversion) must still raise a CompilerWarning naming the file."""
+    (tmp_path / "common.h").write_text("")
+    (tmp_path / "warns.cl").write_text("__kernel void k(__global int *a) { int x = 1.5f; a[0] = x; }\n")
+    monkeypatch.setattr(device, "kernel_dir", lambda: str(tmp_path))
+    with pytest.warns(cl.CompilerWarning, match="warns.cl"):
+        Runtime().program("warns")
+
+
+def test_driver_progress_notes_are_not_warnings():
+    """Intel's CPU runtime logs every build's stages and its vectoriser's remarks (seen with
+    intel-opencl-rt 2026.2); none of that is a warning, a real one among them is kept."""
+    log = """Compilation started
+Compilation done
+Linking started
+Linking done
+Device build started
+Options used by backend compiler: -cl-std=CL1.2 -DVW=16
+Device build done
+remark: <unknown>:0:0: loop not vectorized: loop control flow is not understood by vectorizer
+remark: <unknown>:0:0: Kernel was 16-way vectorized3 gathers9 scatters
+Kernel "direct_light" was not vectorized
+Kernel "mip_reduce" was successfully vectorized (16)
+Done.
+Reload Program Binary Object."""
+    assert device.compiler_messages(log) == ""
+    warning = "input.cl:3:9: warning: implicit conversion from 'float' to 'int' changes value from 1.5 to 1"
+    assert device.compiler_messages(log + "\n" + warning) == warning
+    assert device.compiler_messages("") == "" and device.compiler_messages(None) == ""
+
+
 def test_build_failure_raises_device_error_with_the_log(tmp_path, monkeypatch):
     (tmp_path / "common.h").write_text("")
     (tmp_path / "broken.cl").write_text("__kernel void k(__global float *a) { a[0] = undefined_name; }\n")
@@ -117,8 +149,7 @@ def test_flush_subnormals_reaches_the_compiler(flush):
     (a subnormal 1e-40) is kept by default and flushed to 0 when asked."""
     rt = Runtime(flush_subnormals=flush)
     assert ("-cl-denorms-are-zero" in rt.build_options({"VW": 1})) == flush
-    prog = cl.Program(rt.context, "__kernel void k(__global float *a) { a[2] = a[0] * a[1]; }").build(
-        options=rt.build_options({"VW": 1}))
+    prog = rt.build_source("__kernel void k(__global float *a) { a[2] = a[0] * a[1]; }", {"VW": 1})
     a = np.array([1e-30, 1e-10, 1.0], np.float32)
     buf = cl.Buffer(rt.context, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=a)
     prog.k(rt.queue, (1,), None, buf)

@@ -153,11 +153,11 @@ def test_the_checks_catch_a_bad_kernel(tmp_path):
     above means something."""
     script = tmp_path / "bad.py"
     script.write_text(f"""
-import sys, numpy as np, pyopencl as cl
+import sys, numpy as np
 sys.path.insert(0, {os.path.dirname(HERE)!r})
 from vsgl_cl.device import Runtime
 rt = Runtime("oclgrind")
-prg = cl.Program(rt.context, {BAD_KERNEL!r}).build(options=rt.build_options(rt.base_defines))
+prg = rt.build_source({BAD_KERNEL!r}, rt.base_defines)
 x = rt.buffer(np.ones(4, np.float32))
 y = rt.buffer(nbytes=16)
 for name, args in (("past_end", (x, y, np.int32(4))), ("uninit", (y,))):

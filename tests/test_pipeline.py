@@ -290,7 +290,9 @@ def test_flush_subnormals_changes_no_pixel_of_a_shipped_scene(tmp_path, capsys, 
 def test_the_gpu_build_renders_the_cpu_image(monkeypatch, method):
     """VW = 1 with the OpenCL built-ins (VSGL_PLAIN_MATH=0) is what a GPU builds (device.Runtime);
     run on the CPU it must give the image of the default CPU build (VW = 16, plain arithmetic):
-    the same formulas, only lanes, built-ins and rounding differ (measured: <= 1.9e-7 of the peak)."""
+    the same formulas, only lanes, built-ins and rounding differ. Measured, of the peak: <= 1.9e-7
+    on PoCL, 2.6e-6 on Intel's OpenCL CPU runtime (its built-ins, within OpenCL's ulp bounds, are
+    less accurate: erf and erfc may be 16 ulp off)."""
     d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 16)
     with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:
         cpu = r.render(method)
@@ -300,10 +302,11 @@ def test_the_gpu_build_renders_the_cpu_image(monkeypatch, method):
     with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:
         gpu = r.render(method)
         assert r.runtime.vw == 1 and r.runtime.plain_math == 0
+    tol = 2e-6 if "PoCL" in gpu.device["platform_version"] else 1e-5
     for k in ("direct", "indirect_diffuse", "indirect_glossy"):
         a, b = gpu.aovs[k], cpu.aovs[k]
         assert np.isfinite(a).all() and (k == "direct" or method == "direct" or b.max() > 0), k
-        assert np.abs(a - b).max() <= 2e-6 * max(b.max(), 1e-30), (k, np.abs(a - b).max(), b.max())
+        assert np.abs(a - b).max() <= tol * max(b.max(), 1e-30), (k, np.abs(a - b).max(), b.max())
 
 
 def test_rsms_traced_beside_the_gbuffer_change_nothing(monkeypatch):

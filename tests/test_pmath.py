@@ -19,12 +19,13 @@ __kernel void k(__global const float *x, __global float *e, __global float *en, 
 }"""
 
 
-def _launch(src, vw, mask, inputs, outputs):
-    """Build `src` (kernel `k`) at VW = `vw` with VSGL_PLAIN_MATH = `mask` and run it over
-    len(inputs[0]) // vw work-items, the input arrays then one buffer per (shape, dtype) of
-    `outputs` as its arguments. Returns (runtime, output arrays)."""
-    rt = Runtime(vector_width=vw)
-    prog = cl.Program(rt.context, src).build(options=rt.build_options({"VW": vw, "VSGL_PLAIN_MATH": mask}))
+def _launch(src, vw, mask, inputs, outputs, fast_math=False):
+    """Build `src` (kernel `k`) at VW = `vw` with VSGL_PLAIN_MATH = `mask` (and
+    -cl-fast-relaxed-math if `fast_math`) and run it over len(inputs[0]) // vw work-items, the
+    input arrays then one buffer per (shape, dtype) of `outputs` as its arguments. Returns
+    (runtime, output arrays)."""
+    rt = Runtime(vector_width=vw, fast_math=fast_math)
+    prog = rt.build_source(src, {"VW": vw, "VSGL_PLAIN_MATH": mask})
     outs = [rt.buffer(nbytes=int(np.prod(shape)) * np.dtype(dt).itemsize) for shape, dt in outputs]
     prog.k(rt.queue, (len(inputs[0]) // vw,), None, *[rt.buffer(a) for a in inputs], *outs)
     return rt, [rt.read(b, shape, dt) for b, (shape, dt) in zip(outs, outputs)]
@@ -37,9 +38,9 @@ def _padded(x):
     return xp
 
 
-def _run(x, vw):
+def _run(x, vw, fast_math=False):
     xp = _padded(x)
-    _, res = _launch(SRC, vw, 7, [xp], [((len(xp),), np.float32)] * 4)
+    _, res = _launch(SRC, vw, 7, [xp], [((len(xp),), np.float32)] * 4, fast_math)
     return [r[:len(x)] for r in res]
 
 
@@ -54,14 +55,21 @@ def test_exp_neg_is_plain_exp_bit_for_bit(vw):
     assert en[x == -np.inf][0] == 0 and np.all(en[x < -87.34] == 0)
 
 
-def test_erfc_and_erf_meet_pmath_h_bounds():
-    """erfc: relative error < 4.2e-7 plus 6e-8 x^2 (the rounding of x^2 in e^{-x^2}); erf < 4e-7,
-    wherever the float64 value is a normal float32."""
+@pytest.mark.parametrize("fast_math", [False, True])
+def test_erfc_erf_and_exp_meet_pmath_h_bounds(fast_math):
+    """erfc: relative error < 4.2e-7 plus 6e-8 x^2 (the rounding of x^2 in e^{-x^2}); erf < 4e-7;
+    exp < 1.5e-7 (measured 7.5e-8), wherever the float64 value is a normal float32. Under
+    -cl-fast-relaxed-math the same, but exp < 1e-6: the compiler may fold Cody-Waite's two-part
+    ln 2 (measured 3.0e-7 on Intel's OpenCL CPU runtime 2026.2). That runtime also reassociated
+    plain_exp's rounding trick (x + 1.5 2^23) - 1.5 2^23 into x, and exp, erf and erfc were up to
+    65% off, until pmath.h's PM_EXP_N (this test on that device); PoCL does not reassociate it."""
     rng = np.random.default_rng(11)
     x = np.concatenate([rng.uniform(-6, 9.3, 300000), rng.uniform(-1, 1, 50000),
-                        rng.uniform(-1e-3, 1e-3, 10000)]).astype(np.float32)
-    _, _, c, f = _run(x, 16)
+                        rng.uniform(-1e-3, 1e-3, 10000), rng.uniform(-87, 88, 50000)]).astype(np.float32)
+    e, _, c, f = _run(x, 16, fast_math)
     x64 = x.astype(np.float64)
+    rel_e = np.abs(e - np.exp(x64)) / np.exp(x64)
+    assert rel_e.max() <= (1e-6 if fast_math else 1.5e-7), rel_e.max()
     want_c, want_f = special.erfc(x64), special.erf(x64)
     tiny = np.finfo(np.float32).tiny
     ok = np.abs(want_c) > tiny
@@ -165,7 +173,9 @@ def test_inline_forms_are_the_built_ins_bit_for_bit(vw):
 def test_inline_forms_leave_the_shading_bit_for_bit(program):
     """The default CPU build (VSGL_PLAIN_MATH=15) shades exactly as the build without PM_INLINE
     (7, the previous default): same sg_shade / vpl_gather outputs to the bit on cornell_glossy.
-    (Programs are cached per mask: Runtime.base_defines holds it.)"""
+    (Programs are cached per mask: Runtime.base_defines holds it.) The bits are PoCL's: its sqrt is
+    vsqrtps and its rsqrt 1/sqrt; other implementations (Intel's CPU runtime) round their sqrt
+    and rsqrt otherwise (OpenCL allows 3 and 2 ulp), so there the two agree to a few ulp."""
     from vsgl_cl import kernel_bench as kb
 
     pipe = kb.Pipeline(dict(kb.PRESETS["quick"], pixels=32, rsm=32, vsgls=64))
@@ -182,8 +192,13 @@ def test_inline_forms_leave_the_shading_bit_for_bit(program):
                 from vsgl_cl.vpl import gather
                 d, s = gather(rt, gb, pipe.renderer._materials, pipe.vpls, defines=pipe.renderer.effects.defines())
             outs.append([rt.read(b, (3 * gb["npad"],)) for b in (d, s)])
+        pocl = "PoCL" in rt.device.platform.version
         for a, b in zip(*outs):
-            assert a.max() > 0 and np.array_equal(a.view(np.int32), b.view(np.int32))
+            assert a.max() > 0
+            if pocl:
+                assert np.array_equal(a.view(np.int32), b.view(np.int32))
+            else:   # measured on intel-opencl-rt 2026.2: <= 7.0e-7 of the peak
+                assert np.abs(a - b).max() <= 2e-6 * a.max()
     finally:
         rt.plain_math = default
         pipe.close()

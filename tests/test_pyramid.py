@@ -92,7 +92,9 @@ def _edge_case_vpls(n, faces, seed=3):
 @pytest.mark.parametrize("n, faces", [(2, 6), (4, 1), (32, 2)])
 def test_moment_lanes_equal_one_texel_per_work_item(n, faces):
     """rsm_moments runs VW texels per work-item in SIMD lanes (a face's last lanes past its texels
-    store nothing): the pyramid equals the VW = 1 build's bit for bit, hard cases included."""
+    store nothing): the pyramid equals the VW = 1 build's bit for bit, hard cases included. The
+    lanes compute PoCL's float3 dot() and length() (rsm_mip.cl lane_dot): on other OpenCL
+    implementations (Intel's CPU runtime fuses its dot) the builds agree to a few ulp."""
     from vsgl_cl.device import Runtime
     recs = _edge_case_vpls(n, faces)
     origins = np.zeros((faces, 4), np.float32)
@@ -105,7 +107,10 @@ def test_moment_lanes_equal_one_texel_per_work_item(n, faces):
         pyr = pyramid.build_pyramid(rt, vpls)
         got[vw] = rt.read(pyr.buffer, (faces, pyr.face_stride, pyr.stride, 4))
     assert np.isfinite(got[1]).all()
-    np.testing.assert_array_equal(got[16].view(np.uint32), got[1].view(np.uint32))
+    if "PoCL" in rt.device.platform.version:
+        np.testing.assert_array_equal(got[16].view(np.uint32), got[1].view(np.uint32))
+    else:   # measured on intel-opencl-rt 2026.2: <= 2.1e-7 absolute, 1e-7 of the largest value
+        np.testing.assert_allclose(got[16], got[1], rtol=1e-6, atol=1e-6 * float(np.abs(got[1]).max()))
 
 
 def test_vpl_records_are_the_rsm_fields_whatever_their_layout():

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from importlib import resources
 
 import numpy as np
@@ -206,18 +207,28 @@ class Runtime:
         key = (name, tuple(sorted(defines.items())))
         if key in self._programs:
             return self._programs[key]
-        kdir = kernel_dir()
-        with open(os.path.join(kdir, f"{name}.cl"), "r", encoding="utf-8") as fh:
-            src = fh.read()
-        opts = self.build_options(defines)
+        with open(os.path.join(kernel_dir(), f"{name}.cl"), "r", encoding="utf-8") as fh:
+            prog = self.build_source(fh.read(), defines, label=f"cl_kernels/{name}.cl")
+        self._programs[key] = prog
+        return prog
+
+    def build_source(self, src: str, defines: dict, options=(), label: str = "a program"):
+        """Build OpenCL C `src` with build_options(defines) and extra `options` (not kept in the
+        runtime's program cache). Raises DeviceError with the log on failure; warns
+        (CompilerWarning) when the log says more than the driver's progress notes: the kernels are
+        warning-free, so a warning is a bug to fix. (pyopencl's own warning fires on any non-empty
+        log, e.g. Intel's notes on every build.)"""
         prog = cl.Program(self.context, src)
         try:
-            prog.build(options=opts)   # kernels are warning-free; a CompilerWarning is a bug to fix
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", cl.CompilerWarning)
+                prog.build(options=self.build_options(defines) + list(options))
         except cl.RuntimeError as e:
             log = _build_log(prog, self.device) or str(e)
-            raise DeviceError(f"building cl_kernels/{name}.cl failed on {self.device.name.strip()}:\n{log}",
-                              build_log=log) from None
-        self._programs[key] = prog
+            raise DeviceError(f"building {label} failed on {self.device.name.strip()}:\n{log}", build_log=log) from None
+        log = compiler_messages(_build_log(prog, self.device))
+        if log:
+            warnings.warn(f"{label} on {self.device.name.strip()}:\n{log}", cl.CompilerWarning, stacklevel=3)
         return prog
 
     def build_options(self, defines: dict) -> list[str]:
@@ -318,6 +329,20 @@ class Runtime:
             t[stage] = t.get(stage, 0.0) + ms
         self.events = []
         return t
+
+
+# What drivers log on every successful build, which says nothing about the source: Intel's CPU
+# runtime reports its stages, its options and its vectoriser's remarks (or, from pyopencl's binary
+# cache, that it reloaded the binary).
+_PROGRESS = re.compile(r"(Compilation|Linking|Device build) (started|done)|Done\.|Reload Program Binary Object\."
+                       r"|Options used by backend compiler:.*"
+                       r"|remark: .*|Kernel \"?\w+\"? was (not |successfully )?vectorized.*")
+
+
+def compiler_messages(log: str) -> str:
+    """A build log without the lines drivers print on every build (_PROGRESS): what is left is a
+    warning about the source."""
+    return "\n".join(l for l in (log or "").splitlines() if l.strip() and not _PROGRESS.fullmatch(l.strip()))
 
 
 def _build_log(prog, device) -> str:

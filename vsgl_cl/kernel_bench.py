@@ -1292,9 +1292,7 @@ def whatif_kernel(rt, defines: dict, program: str = "sg_shading", kernel: str = 
     kdir = kernel_dir()
     with open(os.path.join(kdir, f"{program}.cl"), encoding="utf-8") as fh:
         src = fh.read()
-    opts = rt.build_options({**rt.base_defines, **defines})
-    prog = cl.Program(rt.context, src)
-    prog.build(options=opts + list(options))   # warning-free like the pipeline's builds
+    prog = rt.build_source(src, {**rt.base_defines, **defines}, options, label=f"cl_kernels/{program}.cl (what-if)")
     return cl.Kernel(prog, kernel)
 
 
