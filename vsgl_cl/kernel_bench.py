@@ -1634,7 +1634,7 @@ def table(res: dict) -> str:
     L = [f"# vsgl-cl bench kernels{' (--quick)' if res['quick'] else ''}", "",
          f"Device: {d['name']} ({d['type']}, {d['compute_units']} compute units, {d['max_clock_mhz']} MHz)",
          f"Platform: {d['platform_version']} | driver {d['driver_version']}",
-         f"PoCL: {env['pocl'] or 'not PoCL'} | VW = {env['vector_width']} | "
+         f"Implementation: {env['pocl'] or d['platform']} | VW = {env['vector_width']} | "
          f"subnormals {'flushed' if env.get('flush_subnormals') else 'kept'} | {env['date']} | load average "
          f"{', '.join(f'{x:.2f}' for x in env['load_average']) if env['load_average'] else 'n/a'}",
          f"Inputs: {res['scene']}, {res['pixels']} pixels ({res['npad']} computed), {res['vsgls']} VSGLs "
