@@ -5,8 +5,8 @@ Run with OCL_ICD_FILENAMES naming Oclgrind's ICD library (the ICD loader reads i
 first OpenCL call, hence a process of its own). Before each configuration it writes the marker
 `@@config <i>` to stderr, so the parent can attribute Oclgrind's reports (also on stderr) to it.
 
-argv[1]: JSON list of {"scene": shipped scene name, "method": ..., "opts": {...}, "res": [w, h]}
-(default 8 x 8; options over BASE).
+argv[1]: JSON list of {"scene": shipped scene name, "method": ..., "opts": {...}, "res": [w, h],
+"i": index} (default 8 x 8, options over BASE, index = position in the list).
 stdout: per configuration {"i": i, "aovs": {name: [finite, max |a - b| / max |b|]}}.
 """
 import copy
@@ -39,7 +39,8 @@ def render(scene, device, method, opts):
 
 
 def main():
-    for i, c in enumerate(json.loads(sys.argv[1])):
+    for k, c in enumerate(json.loads(sys.argv[1])):
+        i = c.get("i", k)
         print(f"@@config {i}", file=sys.stderr, flush=True)
         scene = tiny_scene(c["scene"], *c.get("res", (8, 8)))
         a, build = render(scene, "oclgrind", c["method"], c.get("opts", {}))

@@ -68,15 +68,26 @@ def reports(stderr: str) -> dict:
 
 
 def run_job(configs, uninitialized, env=None, timeout=900):
+    """Run oclgrind_job.py over `configs`, split across the CPU's cores (one process each: the
+    simulator runs one work-item at a time). -> (rows in config order, reports per marker)."""
     e = dict(os.environ, OCL_ICD_FILENAMES=ICD, OCLGRIND_CHECK_API="1",
              OCLGRIND_UNINITIALIZED="1" if uninitialized else "0", **(env or {}))
     e.pop("PYOPENCL_CTX", None)   # a platform index: Oclgrind is listed first
-    p = subprocess.run([sys.executable, os.path.join(HERE, "oclgrind_job.py"), json.dumps(configs)],
-                       env=e, capture_output=True, text=True, timeout=timeout)
-    assert p.returncode == 0, p.stderr[-4000:]
-    rows = [json.loads(l) for l in p.stdout.splitlines() if l.startswith("{")]
-    assert len(rows) == len(configs), p.stdout + p.stderr[-4000:]
-    return rows, reports(p.stderr)
+    jobs = max(1, min(os.cpu_count() or 1, 4, len(configs)))
+    parts = [[dict(c, i=i) for i, c in enumerate(configs) if i % jobs == j] for j in range(jobs)]
+    procs = [subprocess.Popen([sys.executable, os.path.join(HERE, "oclgrind_job.py"), json.dumps(part)], env=e,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for part in parts]
+    rows, rep = [], {}
+    for p, part in zip(procs, parts):
+        out, err = p.communicate(timeout=timeout)
+        assert p.returncode == 0, err[-4000:]
+        got = [json.loads(l) for l in out.splitlines() if l.startswith("{")]
+        assert len(got) == len(part), out + err[-4000:]
+        r = reports(err)
+        assert r.pop(None, []) == [] and "done" in r, r   # nothing outside a configuration
+        rows += got
+        rep.update(r)
+    return sorted(rows, key=lambda r: r["i"]), rep
 
 
 def check(configs, rows, rep, build):
@@ -89,7 +100,6 @@ def check(configs, rows, rep, build):
         for k, (finite, diff) in row["aovs"].items():
             if not finite or diff > TOLERANCE:
                 bad.append(f"{what}: {k} finite={finite}, max relative difference {diff:.2e} > {TOLERANCE}")
-    assert rep.get(None, []) == [] and "done" in rep, rep
     assert not bad, "\n".join(bad)
 
 
