@@ -162,3 +162,33 @@ def test_flush_subnormals_env_and_default(monkeypatch):
     assert not Runtime().flush_subnormals   # off by default: the stability suite holds gradual underflow
     monkeypatch.setenv("VSGL_FLUSH_SUBNORMALS", "1")
     assert Runtime().flush_subnormals and not Runtime(flush_subnormals=False).flush_subnormals
+
+
+def test_padded_launches_change_no_pixel():
+    """GPU-like devices round guarded 1-D launches up to whole work-groups (Runtime.run guarded,
+    pad_launches): at 13 x 7 pixels (91, not a multiple of anything) every guarded kernel runs
+    in work-groups of a power of two with its extra work-items returning, and the images are
+    those of the exact launches to the bit. (tests/test_oclgrind.py runs the padded launches
+    under Oclgrind's bounds checks: the simulator is a pad_launches device.)"""
+    import json as _json
+
+    from vsgl_cl.scene import load_scene
+
+    SCENES_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
+    with open(os.path.join(SCENES_DIR, "cornell_glossy.json"), encoding="utf-8") as fh:
+        d = _json.load(fh)
+    d["camera"]["resolution"] = [13, 7]
+    scene = load_scene(d, base_dir=SCENES_DIR)
+    images, guarded = {}, {"direct_light", "generate_fis", "sg_emission_prepare", "sg_shade", "vpl_gather"}
+    for pad in (False, True):
+        with vsgl_cl.Renderer(scene, rsm_resolution=16, vsgl_count=16, vpl_count=16) as r:
+            r.runtime.pad_launches = pad
+            for m in ("vsgl", "vpl", "vpl_visibility"):
+                r.runtime.launches.clear()
+                images[pad, m] = r.render(m, vsgl_sampling="fis").image
+                ran = {l[2]: (l[4][0], l[5][0]) for l in r.runtime.launches if l[2] in guarded}
+                assert ran and all(g % ls == 0 and (ls & (ls - 1)) == 0 for g, ls in ran.values())
+                if pad:
+                    assert all(ls >= 16 for _, ls in ran.values()), ran   # not the exact launch's divisor
+    for m in ("vsgl", "vpl", "vpl_visibility"):
+        assert images[True, m].max() > 0 and np.array_equal(images[True, m], images[False, m]), m

@@ -168,6 +168,9 @@ class Runtime:
             plain_math = int(os.environ["VSGL_PLAIN_MATH"])
         if plain_math is None:
             plain_math = 15 if cpu else 0
+        # GPU-like devices (and the simulator) get 1-D launches of guarded kernels padded to whole
+        # work-groups (run(guarded=True)); CPUs keep exact sizes and a dividing local size.
+        self.pad_launches = not cpu
         if plain_math not in range(16):
             raise ValueError(f"plain_math: must be a bit mask 0..15 (cl_kernels/pmath.h), got {plain_math}")
         self.plain_math = plain_math
@@ -193,7 +196,7 @@ class Runtime:
         self._kernel_info = {}
         self._wg_cap = {}      # kernel -> largest work-group size local_size() uses
         self.events = []       # (stage, event) since the last collect_timings()
-        self.launches = []     # (stage, program, kernel name, defines) of every enqueue, for tests
+        self.launches = []     # (stage, program, kernel name, defines, global, local) of every enqueue, for tests
         self.allocations = []  # bytes of every device buffer allocated, for tests
 
     @property
@@ -251,34 +254,47 @@ class Runtime:
             self._kernel_info[id(k)] = (program, name, dict(key[2]))
         return self._kernels[key]
 
-    def local_size(self, kernel, global_size):
-        """The work-group size for a 1-D launch of `global_size` work-items: the largest power of
-        two dividing it, up to the kernel's maximum on this device and 64 (CPUs) or 256 (GPUs).
-        Left to the driver, PoCL picks work-groups so large that sg_shade crashed (segfault) from
-        ~300^2 pixels on; every explicit size from 16 to 1600 worked (measured)."""
+    def _group_cap(self, kernel) -> int:
+        """The largest work-group size local_size() uses for `kernel` on this device."""
         cap = self._wg_cap.get(kernel)
         if cap is None:   # a property of the kernel on this device: queried once
             cap = min(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device),
                       64 if self.device.type & cl.device_type.CPU else 256)
             self._wg_cap[kernel] = cap
+        return cap
+
+    def local_size(self, kernel, global_size):
+        """The work-group size for a 1-D launch of `global_size` work-items: the largest power of
+        two dividing it, up to the kernel's maximum on this device and 64 (CPUs) or 256 (GPUs).
+        Left to the driver, PoCL picks work-groups so large that sg_shade crashed (segfault) from
+        ~300^2 pixels on; every explicit size from 16 to 1600 worked (measured)."""
+        cap = self._group_cap(kernel)
         g = int(global_size[0])
         ls = 1
         while ls * 2 <= cap and g % (ls * 2) == 0:
             ls *= 2
         return (ls,)
 
-    def run(self, stage: str, kernel, global_size, local_size, *args):
+    def run(self, stage: str, kernel, global_size, local_size, *args, guarded: bool = False):
         """Enqueue `kernel` and remember its event under `stage` for the frame's timings. A 1-D
-        launch without a local size gets `local_size()`."""
+        launch without a local size gets `local_size()`. `guarded`: the kernel returns from
+        work-items past its count, so on pad_launches devices the launch is rounded up to whole
+        work-groups of the largest power of two the kernel allows (<= 256): an odd pixel count
+        would otherwise get work-groups of one work-item (local_size's divisor), a GPU's worst case."""
         if local_size is None and len(global_size) == 1:
-            local_size = self.local_size(kernel, global_size)
+            if guarded and self.pad_launches:
+                ls = 1 << (self._group_cap(kernel).bit_length() - 1)
+                global_size, local_size = (-(-int(global_size[0]) // ls) * ls,), (ls,)
+            else:
+                local_size = self.local_size(kernel, global_size)
         try:
             ev = kernel(self.queue, global_size, local_size, *args)
         except cl.MemoryError as e:
             raise DeviceError(f"{stage}: out of device memory ({e}); lower the resolution or "
                               "rsm_resolution") from None
         self.events.append((stage, ev))
-        self.launches.append((stage, *self._kernel_info.get(id(kernel), ("?", "?", {}))))
+        self.launches.append((stage, *self._kernel_info.get(id(kernel), ("?", "?", {})), tuple(global_size),
+                              None if local_size is None else tuple(local_size)))
         return ev
 
     def buffer(self, array: np.ndarray | None = None, nbytes: int | None = None, write: bool = False):

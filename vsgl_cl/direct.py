@@ -45,5 +45,5 @@ def render_direct(rt, gb: dict, lights_buf, materials_buf, nlights: int, visibil
     vis = rt.buffer(vis)
     out = rt.buffer(nbytes=npix * 12)
     rt.run("direct", rt.kernel("direct", "direct_light", defines), (npix // rt.vw,), None, np.int32(npix), np.int32(nlights),
-           gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, lights_buf, vis, out)
+           gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, lights_buf, vis, out, guarded=True)
     return out

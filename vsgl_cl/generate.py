@@ -127,7 +127,8 @@ def generate(rt, pyr: Pyramid, vpls: VPLs, mode: str, count: int, parts: int = 3
         out = rt.buffer(nbytes=k * VSGL_STRIDE * 16)
         rt.run("vsgl_generate", rt.kernel("vsgl_generate", "generate_fis", kd), (k,), None,
                np.int32(k), np.int32(mode == "modified_fis"), np.int32(pyr.levels), np.int32(f),
-               np.int32(pyr.face_stride), pyr.offsets_buffer, np.int32(parts), pyr.buffer, vpls.origins, out)
+               np.int32(pyr.face_stride), pyr.offsets_buffer, np.int32(parts), pyr.buffer, vpls.origins, out,
+               guarded=True)
     else:
         raise ValueError(f"vsgl_sampling: must be mip, fis, modified_fis or two, got {mode!r}")
     return out, k

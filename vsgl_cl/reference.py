@@ -644,7 +644,7 @@ class _Context:
         two = lambda a: rt.buffer(rt.soa(np.concatenate([a, a]), npad))
         out = rt.buffer(nbytes=npad * 12)
         rt.run("reference_brdf", rt.kernel("probe", "probe_brdf"), (npad // rt.vw,), None, np.int32(npad),
-               two(n), two(wi), two(wo), self.split_materials, rt.buffer(ids), out)
+               two(n), two(wi), two(wo), self.split_materials, rt.buffer(ids), out, guarded=True)
         f = rt.unsoa(rt.read(out, (3 * npad,)), 2 * m).astype(np.float64)
         return f[:m], f[m:]
 

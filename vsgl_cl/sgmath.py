@@ -59,7 +59,7 @@ def brdf(normal, wi, wo, diffuse, specular, roughness, smith="correlated") -> np
     out = rt.buffer(nbytes=npad * 12)
     rt.run("probe", rt.kernel("probe", "probe_brdf"), (npad // rt.vw,), None, np.int32(npad),
            rt.buffer(rt.soa(n, npad)), rt.buffer(rt.soa(wi, npad)), rt.buffer(rt.soa(wo, npad)),
-           rt.buffer(mats.reshape(-1, 4)), rt.buffer(ids), out)
+           rt.buffer(mats.reshape(-1, 4)), rt.buffer(ids), out, guarded=True)
     res = rt.unsoa(rt.read(out, (3 * npad,)), N)
     rt.events.clear()
     return res
@@ -91,7 +91,7 @@ def _scalar_op(op: str, a, b=None, names=("x", "y")):
     pa[:n], pb[:n] = a, b
     out = rt.buffer(nbytes=npad * 4)
     rt.run("probe", rt.kernel("probe", "probe_sg"), (npad // rt.vw,), None, np.int32(npad), np.int32(_OPS[op]),
-           rt.buffer(pa), rt.buffer(pb), out)
+           rt.buffer(pa), rt.buffer(pb), out, guarded=True)
     res = rt.read(out, (npad,))[:n].reshape(shape)
     rt.events.clear()
     return res
@@ -170,7 +170,8 @@ def sg_product(axis1, lam1, axis2, lam2):
     """G1 G2 = exp(log_amplitude) G(axis, lam) (§1.4) -> (axis (N,3), lam (N,), log_amplitude (N,))."""
     rt, n, npad, lobes = _two_lobes(axis1, lam1, axis2, lam2)
     ax, lam, la = rt.buffer(nbytes=npad * 12), rt.buffer(nbytes=npad * 4), rt.buffer(nbytes=npad * 4)
-    rt.run("probe", rt.kernel("probe", "probe_sg_product"), (npad // rt.vw,), None, np.int32(npad), *lobes, ax, lam, la)
+    rt.run("probe", rt.kernel("probe", "probe_sg_product"), (npad // rt.vw,), None, np.int32(npad), *lobes, ax, lam, la,
+           guarded=True)
     res = rt.unsoa(rt.read(ax, (3 * npad,)), n), rt.read(lam, (npad,))[:n], rt.read(la, (npad,))[:n]
     rt.events.clear()
     return res
@@ -182,7 +183,7 @@ def sg_product_integral(axis1, lam1, axis2, lam2, approximate: bool = False) -> 
     rt, n, npad, lobes = _two_lobes(axis1, lam1, axis2, lam2)
     out = rt.buffer(nbytes=npad * 4)
     rt.run("probe", rt.kernel("probe", "probe_sg_product_integral"), (npad // rt.vw,), None, np.int32(npad),
-           np.int32(bool(approximate)), *lobes, out)
+           np.int32(bool(approximate)), *lobes, out, guarded=True)
     res = rt.read(out, (npad,))[:n]
     rt.events.clear()
     return res

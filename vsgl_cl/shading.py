@@ -25,7 +25,7 @@ def prepare_emission(rt, vsgl_buf, k: int, defines: dict):
         return None
     emission = rt.buffer(nbytes=k * 32)
     rt.run("sg_shading", rt.kernel("sg_shading", "sg_emission_prepare", {**defines, "VW": 1}), (k,), None,
-           np.int32(k), vsgl_buf, emission)
+           np.int32(k), vsgl_buf, emission, guarded=True)
     return emission
 
 
@@ -37,5 +37,6 @@ def shade(rt, gb: dict, materials_buf, vsgl_buf, k: int, defines: dict):
     out_d = rt.buffer(nbytes=n * 12)
     out_s = rt.buffer(nbytes=n * 12) if defines.get("HAVE_GLOSSY_RECEIVERS", 1) else None
     rt.run("sg_shading", rt.kernel("sg_shading", "sg_shade", defines), (n // rt.vw,), None, np.int32(n),
-           np.int32(k), gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vsgl_buf, emission, out_d, out_s)
+           np.int32(k), gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vsgl_buf, emission, out_d, out_s,
+           guarded=True)
     return out_d, out_s

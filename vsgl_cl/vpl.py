@@ -51,7 +51,7 @@ def gather(rt, gb: dict, materials_buf, vpls: VPLs, visibility=None, defines: di
     args = (gb["position"], gb["normal"], gb["view"], gb["material"], materials_buf, vpls.buffer)
     if visibility is None:
         rt.run("vpl_gather", kernel, (n // rt.vw,), None, np.int32(n), np.int32(0), np.int32(vpls.count),
-               np.int32(0), np.int32(0), *args, rt.buffer(np.zeros(4, np.uint8)), out_d, out_s)
+               np.int32(0), np.int32(0), *args, rt.buffer(np.zeros(4, np.uint8)), out_d, out_s, guarded=True)
         return out_d, out_s
     tracer, gbuf, points, normals, active = visibility
     chunk = max(1, VISIBILITY_PAIRS // n)
@@ -60,7 +60,7 @@ def gather(rt, gb: dict, materials_buf, vpls: VPLs, visibility=None, defines: di
         p1 = min(p0 + chunk, vpls.count)
         vis = raycast.pair_visibility(tracer, gbuf, points[p0:p1], normals[p0:p1], n, active[p0:p1])
         rt.run("vpl_gather", kernel, (n // rt.vw,), None, np.int32(n), np.int32(p0), np.int32(p1), np.int32(1),
-               np.int32(not first), *args, rt.buffer(vis), out_d, out_s)
+               np.int32(not first), *args, rt.buffer(vis), out_d, out_s, guarded=True)
         rt.queue.finish()   # the chunk's visibility buffer can go
         first = False
     return out_d, out_s
