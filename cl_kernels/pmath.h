@@ -113,7 +113,9 @@ PLAIN int plain_any(int16 m) { return plain_any(m.lo | m.hi); }
    product rounds once either way), about a quarter fewer operations. The kernels' Gaussians and
    e^-lam call it. Under -cl-fast-relaxed-math the compiler may reassociate (x + C) - C into x,
    which undoes the rounding (Intel's OpenCL CPU runtime does: exp 65% off), so there n is read
-   from t's bits instead: the same integer, exactly (PM_EXP_N). */
+   from t's bits instead: the same integer, exactly (PM_EXP_N). Only there: in other builds the
+   conversion made SG shading 1.5% slower (both PoCLs), and fast_math is the one reassociating
+   build device.Runtime makes (-cl-unsafe-math-optimizations alone would need it too). */
 #ifdef __FAST_RELAXED_MATH__
 #define PM_EXP_N(t, ASI, CVT) CVT(ASI(t) - 0x4B400000)
 #else

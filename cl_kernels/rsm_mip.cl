@@ -34,9 +34,11 @@ INLINE real lane_length(real3 a) {
     return length((float3)(a.x, a.y, a.z));
 #else
     real l2 = lane_dot(a, a), l = pm_sqrt(l2);
-    if (RANY(l2 < FLT_MIN || l2 >= PM_INF)) {   /* rare: the 2^-65 square is denormal, ~2x slower */
+    /* l2 = +inf by its bits: a finite-math build (fast_math) may assume no float compares equal to it */
+    rmask inf = (PM_AS_INTS(l2) & 0x7FFFFFFF) >= 0x7F800000;
+    if (RANY(l2 < FLT_MIN || inf)) {   /* rare: the 2^-65 square is denormal, ~2x slower */
         real3 s = r3_mul(a, 0x1.0p+86f), b = r3_mul(a, 0x1.0p-65f);
-        real big = pm_select(l, pm_sqrt(lane_dot(b, b)) * 0x1.0p+65f, l2 >= PM_INF);
+        real big = pm_select(l, pm_sqrt(lane_dot(b, b)) * 0x1.0p+65f, inf);
         l = pm_select(big, pm_sqrt(lane_dot(s, s)) * 0x1.0p-86f, l2 < FLT_MIN);
     }
     return l;

@@ -46,9 +46,9 @@ def main():
         a, build = render(scene, "oclgrind", c["method"], c.get("opts", {}))
         b, _ = render(scene, None, c["method"], c.get("opts", {}))
         aovs = {}
-        for k in b:
-            x, y = a[k].astype(np.float64), b[k].astype(np.float64)
-            aovs[k] = [bool(np.isfinite(x).all()), float(np.max(np.abs(x - y)) / max(np.max(np.abs(y)), 1e-30))]
+        for name in b:
+            x, y = a[name].astype(np.float64), b[name].astype(np.float64)
+            aovs[name] = [bool(np.isfinite(x).all()), float(np.max(np.abs(x - y)) / max(np.max(np.abs(y)), 1e-30))]
         print(json.dumps({"i": i, "build": build, "aovs": aovs}), flush=True)
     print("@@done", file=sys.stderr, flush=True)
 

@@ -34,12 +34,15 @@ def test_every_program_builds_without_warnings(vw, plain_math):
 
 def test_a_real_compiler_warning_still_warns(tmp_path, monkeypatch):
     """The build log is judged by device.compiler_messages, not by pyopencl: a warning about the
-    source (here clang's literal conversion) must still raise a CompilerWarning naming the file."""
+    source (here clang's literal conversion) must still raise a CompilerWarning naming the file,
+    and again on the second build, which pyopencl may take from its binary cache (Intel's runtime,
+    Oclgrind: the device's log then only says it reloaded the binary)."""
     (tmp_path / "common.h").write_text("")
     (tmp_path / "warns.cl").write_text("__kernel void k(__global int *a) { int x = 1.5f; a[0] = x; }\n")
     monkeypatch.setattr(device, "kernel_dir", lambda: str(tmp_path))
-    with pytest.warns(cl.CompilerWarning, match="warns.cl"):
-        Runtime().program("warns")
+    for _ in range(2):
+        with pytest.warns(cl.CompilerWarning, match="(?s)warns.cl.*conversion"):
+            Runtime().program("warns")
 
 
 def test_driver_progress_notes_are_not_warnings():
@@ -58,7 +61,16 @@ Kernel "direct_light" was not vectorized
 Kernel "mip_reduce" was successfully vectorized (16)
 Done.
 Reload Program Binary Object."""
-    assert device.compiler_messages(log) == ""
+    wrapped = """Built kernel retrieved from cache. Original from-source build had warnings:
+Build on <pyopencl.Device 'Intel(R) Xeon(R) Processor' on 'Intel(R) OpenCL' at 0x55869687c8f8> succeeded, but said:
+
+""" + log + """
+===========================================================================
+From-binary build succeeded, but resulted in non-empty logs:
+Build on <pyopencl.Device 'Intel(R) Xeon(R) Processor' on 'Intel(R) OpenCL' at 0x55869687c8f8> succeeded, but said:
+
+Reload Program Binary Object."""
+    assert device.compiler_messages(log) == "" and device.compiler_messages(wrapped) == ""
     warning = "input.cl:3:9: warning: implicit conversion from 'float' to 'int' changes value from 1.5 to 1"
     assert device.compiler_messages(log + "\n" + warning) == warning
     assert device.compiler_messages("") == "" and device.compiler_messages(None) == ""
@@ -179,7 +191,7 @@ def test_padded_launches_change_no_pixel():
         d = _json.load(fh)
     d["camera"]["resolution"] = [13, 7]
     scene = load_scene(d, base_dir=SCENES_DIR)
-    images, guarded = {}, {"direct_light", "generate_fis", "sg_emission_prepare", "sg_shade", "vpl_gather"}
+    images, exact, guarded = {}, {}, {"direct_light", "generate_fis", "sg_emission_prepare", "sg_shade", "vpl_gather"}
     for pad in (False, True):
         with vsgl_cl.Renderer(scene, rsm_resolution=16, vsgl_count=16, vpl_count=16) as r:
             r.runtime.pad_launches = pad
@@ -187,8 +199,11 @@ def test_padded_launches_change_no_pixel():
                 r.runtime.launches.clear()
                 images[pad, m] = r.render(m, vsgl_sampling="fis").image
                 ran = {l[2]: (l[4][0], l[5][0]) for l in r.runtime.launches if l[2] in guarded}
-                assert ran and all(g % ls == 0 and (ls & (ls - 1)) == 0 for g, ls in ran.values())
-                if pad:
-                    assert all(ls >= 16 for _, ls in ran.values()), ran   # not the exact launch's divisor
+                if not pad:
+                    exact[m] = ran
+                    continue
+                assert ran.keys() == exact[m].keys() and len(ran) >= 2, ran
+                for name, (g, ls) in ran.items():   # whole groups of a power of two >= 16, none short
+                    assert ls >= 16 and ls & (ls - 1) == 0 and g % ls == 0 and g >= exact[m][name][0], (name, g, ls)
     for m in ("vsgl", "vpl", "vpl_visibility"):
         assert images[True, m].max() > 0 and np.array_equal(images[True, m], images[False, m]), m

@@ -184,8 +184,10 @@ def test_quick_harness_structure(quick_run):
         assert res["targets_met"][k] == (v >= kb.TARGETS[k][1] if kb.TARGETS[k][0] == ">=" else v <= kb.TARGETS[k][1])
     for fit in res["scaling"]["pixels"], res["scaling"]["vsgls"]:
         assert 0.0 <= fit["r2"] <= 1.0 and len(fit["x"]) == len(fit["y"]) >= 3
-    # the table goes to stdout, with the device, the PoCL and every ratio
-    assert res["device"]["name"] in stdout and "PoCL" in stdout
+    # the table goes to stdout, with the device, the implementation (which PoCL) and every ratio
+    impl = res["environment"]["pocl"] or res["device"]["platform"]
+    assert res["device"]["name"] in stdout and f"Implementation: {impl} |" in stdout
+    assert ("PoCL" in impl) == ("PoCL" in res["device"]["platform_version"])
     assert all(f"| {k} |" in stdout for k in res["ratios"])
 
 

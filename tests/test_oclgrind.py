@@ -73,20 +73,30 @@ def run_job(configs, uninitialized, env=None, timeout=900):
     e = dict(os.environ, OCL_ICD_FILENAMES=ICD, OCLGRIND_CHECK_API="1",
              OCLGRIND_UNINITIALIZED="1" if uninitialized else "0", **(env or {}))
     e.pop("PYOPENCL_CTX", None)   # a platform index: Oclgrind is listed first
+    # pyopencl's binary cache is not safe across processes: one may read an entry another is
+    # still writing ("invalid info file for cache key", a warning) when both build a new kernel
+    e["PYOPENCL_NO_CACHE"] = "1"
     jobs = max(1, min(os.cpu_count() or 1, 4, len(configs)))
     parts = [[dict(c, i=i) for i, c in enumerate(configs) if i % jobs == j] for j in range(jobs)]
     procs = [subprocess.Popen([sys.executable, os.path.join(HERE, "oclgrind_job.py"), json.dumps(part)], env=e,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for part in parts]
     rows, rep = [], {}
-    for p, part in zip(procs, parts):
-        out, err = p.communicate(timeout=timeout)
-        assert p.returncode == 0, err[-4000:]
-        got = [json.loads(l) for l in out.splitlines() if l.startswith("{")]
-        assert len(got) == len(part), out + err[-4000:]
-        r = reports(err)
-        assert r.pop(None, []) == [] and "done" in r, r   # nothing outside a configuration
-        rows += got
-        rep.update(r)
+    try:
+        for p, part in zip(procs, parts):
+            out, err = p.communicate(timeout=timeout)
+            assert p.returncode == 0, err[-4000:]
+            got = [json.loads(l) for l in out.splitlines() if l.startswith("{")]
+            assert len(got) == len(part), out + err[-4000:]
+            r = reports(err)
+            # nothing outside a configuration: before the first, or after the last (at exit)
+            assert r.pop(None, []) == [] and r.pop("done", None) == [], r
+            rows += got
+            rep.update(r)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
     return sorted(rows, key=lambda r: r["i"]), rep
 
 

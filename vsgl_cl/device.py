@@ -222,14 +222,27 @@ class Runtime:
         warning-free, so a warning is a bug to fix. (pyopencl's own warning fires on any non-empty
         log, e.g. Intel's notes on every build.)"""
         prog = cl.Program(self.context, src)
+        # pyopencl's CompilerWarning carries the log, also the original build's when the binary
+        # comes from its cache (where the device's own log says only that it reloaded it), once
+        # PYOPENCL_COMPILER_OUTPUT is set; it is recorded here, not shown.
+        said = os.environ.get("PYOPENCL_COMPILER_OUTPUT")
+        os.environ["PYOPENCL_COMPILER_OUTPUT"] = "1"
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", cl.CompilerWarning)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", cl.CompilerWarning)
                 prog.build(options=self.build_options(defines) + list(options))
         except cl.RuntimeError as e:
             log = _build_log(prog, self.device) or str(e)
             raise DeviceError(f"building {label} failed on {self.device.name.strip()}:\n{log}", build_log=log) from None
-        log = compiler_messages(_build_log(prog, self.device))
+        finally:
+            if said is None:
+                os.environ.pop("PYOPENCL_COMPILER_OUTPUT", None)
+            else:
+                os.environ["PYOPENCL_COMPILER_OUTPUT"] = said
+        for w in caught:
+            if not issubclass(w.category, cl.CompilerWarning):
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+        log = compiler_messages("\n".join(str(w.message) for w in caught if issubclass(w.category, cl.CompilerWarning)))
         if log:
             warnings.warn(f"{label} on {self.device.name.strip()}:\n{log}", cl.CompilerWarning, stacklevel=3)
         return prog
@@ -259,7 +272,7 @@ class Runtime:
         cap = self._wg_cap.get(kernel)
         if cap is None:   # a property of the kernel on this device: queried once
             cap = min(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, self.device),
-                      64 if self.device.type & cl.device_type.CPU else 256)
+                      256 if self.pad_launches else 64)
             self._wg_cap[kernel] = cap
         return cap
 
@@ -349,15 +362,18 @@ class Runtime:
 
 # What drivers log on every successful build, which says nothing about the source: Intel's CPU
 # runtime reports its stages, its options and its vectoriser's remarks (or, from pyopencl's binary
-# cache, that it reloaded the binary).
+# cache, that it reloaded the binary); and the lines pyopencl wraps a log in.
 _PROGRESS = re.compile(r"(Compilation|Linking|Device build) (started|done)|Done\.|Reload Program Binary Object\."
                        r"|Options used by backend compiler:.*"
-                       r"|remark: .*|Kernel \"?\w+\"? was (not |successfully )?vectorized.*")
+                       r"|remark: .*|Kernel \"?\w+\"? was (not |successfully )?vectorized.*"
+                       r"|Build on <pyopencl\.Device .*> succeeded, but said:|=+"
+                       r"|(From-source |From-binary |From-IL )?[Bb]uild succeeded, but resulted in non-empty logs:"
+                       r"|Built kernel retrieved from cache\. Original from-source build had warnings:")
 
 
 def compiler_messages(log: str) -> str:
-    """A build log without the lines drivers print on every build (_PROGRESS): what is left is a
-    warning about the source."""
+    """A build log (or pyopencl's warnings about one) without the lines drivers print on every
+    build and pyopencl's wrapping (_PROGRESS): what is left is a warning about the source."""
     return "\n".join(l for l in (log or "").splitlines() if l.strip() and not _PROGRESS.fullmatch(l.strip()))
 
 

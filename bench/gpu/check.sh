@@ -56,7 +56,11 @@ python3 -m vsgl_cl.cli render scenes/cornell_glossy.json --method vsgl --device 
 left=$(( 540 - ($(date +%s) - t0) ))
 stamp "pytest on the GPU (${left} s left)"
 tmo=""; python3 -c "import pytest_timeout" 2>/dev/null && tmo="--timeout 120"
-[ "$left" -gt 30 ] && timeout "$left" python3 -m pytest -p no:cacheprovider -rfE -o console_output_style=classic $tmo \
-  ${TESTS:-tests} > "$out/pytest_gpu.txt" 2>&1
-stamp "pytest rc=$?"
+if [ "$left" -gt 30 ]; then
+  timeout "$left" python3 -m pytest -p no:cacheprovider -rfE -o console_output_style=classic $tmo \
+    ${TESTS:-tests} > "$out/pytest_gpu.txt" 2>&1
+  stamp "pytest rc=$?"
+else
+  stamp "pytest skipped: no time left"
+fi
 tail -15 "$out/pytest_gpu.txt" 2>/dev/null

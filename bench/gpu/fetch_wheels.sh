@@ -11,8 +11,9 @@ for p in manylinux_2_17_x86_64 manylinux2014_x86_64 manylinux_2_24_x86_64 manyli
          manylinux_2_28_x86_64 manylinux_2_31_x86_64 manylinux_2_34_x86_64 manylinux_2_35_x86_64; do
   plat="$plat --platform $p"
 done
-# pyopencl and what it needs (platformdirs, pytools, siphash24), Embree, OpenEXR, FLIP
-for n in pyopencl pytools platformdirs siphash24 embreex OpenEXR flip-evaluator; do
+# pyopencl and what it needs (platformdirs, pytools, siphash24, typing_extensions: the image lists
+# the last, carried anyway since pyopencl imports it), Embree, OpenEXR, FLIP
+for n in pyopencl pytools platformdirs siphash24 typing_extensions embreex OpenEXR flip-evaluator; do
   python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
     $plat -d .whl "$n"
 done
