@@ -260,3 +260,38 @@ def test_pipeline_takes_a_mesh_scene():
         assert len(pipe.scene.triangles) > 100 and pipe.gb["npix"] == 16 * 16 and pipe.vsgl_count > 0
     finally:
         pipe.close()
+
+
+class _FakeDevice:
+    def __init__(self, kind, units, mhz, cc=None):
+        import pyopencl as cl
+
+        self.type = {"cpu": cl.device_type.CPU, "gpu": cl.device_type.GPU}[kind]
+        self.max_compute_units, self.max_clock_frequency = units, mhz
+        if cc is not None:
+            self.compute_capability_major_nv, self.compute_capability_minor_nv = cc
+
+
+@pytest.mark.parametrize("cc, lanes", [((9, 0), 128), ((8, 0), 64), ((8, 6), 128), ((7, 5), 64), ((6, 1), 128)])
+def test_theoretical_peak_of_nvidia_gpus(cc, lanes):
+    """SMs x clock x the compute capability's FP32 lanes x 2: an H100 SXM (132 SMs, 1980 MHz,
+    cc 9.0) is NVIDIA's 66.9 TFLOP/s; an A100 (108 SMs, 1410 MHz, cc 8.0: 64 lanes) 19.5."""
+    pk = kb.theoretical_peak(_FakeDevice("gpu", 132, 1980, cc))
+    assert pk["lanes"] == lanes and pk["unit"] == "SMs" and pk["gflops"] == pytest.approx(132 * 1.98 * lanes * 2)
+    if cc == (9, 0):
+        assert pk["gflops"] == pytest.approx(66908, rel=1e-4)
+    if cc == (8, 0):
+        assert kb.theoretical_peak(_FakeDevice("gpu", 108, 1410, cc))["gflops"] == pytest.approx(19492, rel=1e-4)
+
+
+def test_theoretical_peak_without_lanes_or_clock(monkeypatch):
+    """No peak where OpenCL cannot tell the lanes (a non-NVIDIA GPU, an unknown compute capability);
+    a CPU that reports 0 MHz (Intel's OpenCL runtime) takes /proc/cpuinfo's clock."""
+    assert kb.theoretical_peak(_FakeDevice("gpu", 64, 2000))["gflops"] is None
+    assert kb.theoretical_peak(_FakeDevice("gpu", 64, 2000, (3, 0)))["gflops"] is None
+    monkeypatch.setattr(kb, "_cpu_flags", lambda: {"avx512f"})
+    monkeypatch.setattr(kb, "_cpu_mhz", lambda: 2100)
+    pk = kb.theoretical_peak(_FakeDevice("cpu", 2, 0))
+    assert pk["gflops"] == pytest.approx(2 * 2.1 * 16 * 2 * 2) and "cpuinfo" in pk["assumed"]
+    monkeypatch.setattr(kb, "_cpu_mhz", lambda: 0)
+    assert kb.theoretical_peak(_FakeDevice("cpu", 2, 0))["gflops"] is None

@@ -569,20 +569,56 @@ def _cpu_flags() -> set:
     return set()
 
 
+# float32 FMA lanes per SM by CUDA compute capability (NVIDIA's CUDA C++ Programming Guide,
+# "Arithmetic Instructions": 32-bit floating-point multiply-add results per clock per SM).
+_NV_FP32_LANES = {5: 128, 6: 64, 7: 64, 8: 64, 9: 128, 10: 128, 12: 128}
+_NV_FP32_LANES_MINOR = {(6, 1): 128, (6, 2): 128, (8, 6): 128, (8, 7): 128, (8, 9): 128}
+
+
+def _cpu_mhz() -> int:
+    """The largest 'cpu MHz' of /proc/cpuinfo (0 if none), for devices that report no clock."""
+    best = 0.0
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("cpu MHz"):
+                    best = max(best, float(line.split(":", 1)[1]))
+    except (OSError, ValueError):
+        pass
+    return int(round(best))
+
+
 def theoretical_peak(device) -> dict:
-    """cores x clock x float32 lanes x 2 flops x FMA ports, for CPU devices (lanes from the CPU
-    flags; 2 FMA ports assumed for AVX-512 and AVX2 cores, 1 otherwise). The clock is the
-    device's reported maximum, which on a VM is often the nominal clock, not the turbo one."""
+    """units x clock x float32 lanes x 2 flops x FMA ports. CPUs: cores, lanes from the CPU flags,
+    2 FMA ports assumed for AVX-512 and AVX2 cores, 1 otherwise; the clock is the device's
+    reported maximum (on a VM often the nominal clock, not the turbo one), else /proc/cpuinfo's
+    (Intel's OpenCL runtime reports 0 MHz). NVIDIA GPUs: SMs and the FP32 lanes per SM of their
+    compute capability (cl_nv_device_attribute_query), one FMA each per clock. Other GPUs: OpenCL
+    reports no lanes, so no peak."""
     import pyopencl as cl
 
-    if not device.type & cl.device_type.CPU:
-        return {"gflops": None, "why": "not a CPU device: lanes and FMA ports are not reported by OpenCL"}
-    flags = _cpu_flags()
-    lanes = 16 if "avx512f" in flags else 8 if "avx" in flags else 4
-    ports = 2 if ("avx512f" in flags or "fma" in flags) else 1
-    cores, mhz = int(device.max_compute_units), int(device.max_clock_frequency)
-    return {"gflops": cores * mhz * 1e-3 * lanes * 2 * ports, "cores": cores, "clock_mhz": mhz, "lanes": lanes,
-            "fma_ports": ports, "assumed": "FMA ports from the ISA (2 for AVX-512/AVX2 parts); clock as reported"}
+    units, mhz = int(device.max_compute_units), int(device.max_clock_frequency)
+    if device.type & cl.device_type.CPU:
+        flags = _cpu_flags()
+        lanes = 16 if "avx512f" in flags else 8 if "avx" in flags else 4
+        ports = 2 if ("avx512f" in flags or "fma" in flags) else 1
+        clock_from = "reported"
+        if mhz <= 0:
+            mhz, clock_from = _cpu_mhz(), "/proc/cpuinfo (the device reports none)"
+        if mhz <= 0:
+            return {"gflops": None, "why": "the device reports no clock"}
+        return {"gflops": units * mhz * 1e-3 * lanes * 2 * ports, "cores": units, "unit": "cores", "clock_mhz": mhz,
+                "lanes": lanes, "fma_ports": ports,
+                "assumed": f"FMA ports from the ISA (2 for AVX-512/AVX2 parts); clock {clock_from}"}
+    try:
+        cc = (int(device.compute_capability_major_nv), int(device.compute_capability_minor_nv))
+    except (cl.Error, AttributeError, TypeError):
+        cc = None
+    if cc is None or (cc not in _NV_FP32_LANES_MINOR and cc[0] not in _NV_FP32_LANES) or mhz <= 0:
+        return {"gflops": None, "why": "not a CPU or a known NVIDIA GPU: OpenCL reports no float32 lanes"}
+    lanes = _NV_FP32_LANES_MINOR.get(cc, _NV_FP32_LANES.get(cc[0]))
+    return {"gflops": units * mhz * 1e-3 * lanes * 2, "cores": units, "unit": "SMs", "clock_mhz": mhz, "lanes": lanes,
+            "fma_ports": 1, "assumed": f"FP32 lanes per SM of compute capability {cc[0]}.{cc[1]}; clock as reported"}
 
 
 def environment(rt) -> dict:
@@ -1643,8 +1679,8 @@ def table(res: dict) -> str:
          "## Ratios (same run, same device)", "", "| ratio | value | target | met |", "| --- | ---: | ---: | :---: |"]
     for k, v in r.items():
         L.append(f"| {k} | {v:.3g} | {res['targets'][k]} | {'yes' if res['targets_met'][k] else 'NO'} |")
-    peak = f"{pk['gflops']:.0f} GFLOP/s = {pk['cores']} cores x {pk['clock_mhz']} MHz x {pk['lanes']} lanes x 2 x " \
-           f"{pk['fma_ports']} FMA ports" if pk.get("gflops") else pk.get("why", "n/a")
+    peak = f"{pk['gflops']:.0f} GFLOP/s = {pk['cores']} {pk.get('unit', 'cores')} x {pk['clock_mhz']} MHz x " \
+           f"{pk['lanes']} lanes x 2 x {pk['fma_ports']} FMA ports" if pk.get("gflops") else pk.get("why", "n/a")
     best = res["fma_probe_best"]
     L += ["", f"Theoretical peak: {peak}. Best FMA probe: {st['fma_probe']['gflops']:.1f} GFLOP/s "
               f"({best['form']}, VW {best['vw']}, {best['chains']} chains)" +
