@@ -222,6 +222,23 @@ def test_devices_lists_one(capsys):
     assert out.splitlines()[-1].startswith("* = default"), out
 
 
+def test_devices_names_installed_but_unlisted_implementations(capsys, monkeypatch):
+    """An OpenCL implementation the ICD loader lists only when named (Intel's pip runtime,
+    Oclgrind) gets a line saying how to list it, unless OCL_ICD_FILENAMES already names it."""
+    from vsgl_cl import device
+
+    fake = [("Intel's OpenCL CPU runtime (intel-opencl-rt)", "/opt/x/lib/libintelocl.so", {"LD_LIBRARY_PATH": "/opt/x/lib"})]
+    monkeypatch.setattr(device, "optional_icds", lambda: fake)
+    monkeypatch.delenv("OCL_ICD_FILENAMES", raising=False)
+    rc, out, err = _run_inproc(capsys, ["devices"])
+    assert rc == 0, err
+    assert ("also installed, not listed: Intel's OpenCL CPU runtime (intel-opencl-rt); to list it: export "
+            "OCL_ICD_FILENAMES=/opt/x/lib/libintelocl.so LD_LIBRARY_PATH=/opt/x/lib") in out
+    monkeypatch.setenv("OCL_ICD_FILENAMES", "/opt/x/lib/libintelocl.so")   # named (and not found: ignored)
+    rc, out, err = _run_inproc(capsys, ["devices"])
+    assert rc == 0 and "not listed" not in out
+
+
 def test_devices_with_stale_pyopencl_ctx_still_lists(capsys, monkeypatch):
     monkeypatch.setenv("PYOPENCL_CTX", "99")
     rc, out, err = _run_inproc(capsys, ["devices"])

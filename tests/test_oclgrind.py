@@ -7,16 +7,14 @@ which no PoCL runs by default) gives the pipeline's images.
 Skipped where Oclgrind is not installed (Debian: `apt install oclgrind`; .ci/run installs it where
 it can). Tiny renders (8 x 8 pixels, RSM 8, 8 VSGLs): the simulator interprets every instruction.
 """
-import glob
 import json
 import os
-import shutil
 import subprocess
 import sys
 
 import pytest
 
-from vsgl_cl.device import SIMULATOR_OPTIONS
+from vsgl_cl.device import SIMULATOR_OPTIONS, optional_icds
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -31,21 +29,7 @@ KNOWN = ("Oclgrind - OpenCL runtime error detected", "\tFunction: clGetDeviceInf
          "\tError:    CL_INVALID_VALUE", "\tFor argument 'param_name'")
 
 
-def oclgrind_icd():
-    """Path of Oclgrind's ICD library, or None."""
-    roots = ["/usr/lib", "/usr/local/lib", "/usr/lib/x86_64-linux-gnu"]
-    exe = shutil.which("oclgrind")
-    if exe:
-        roots.insert(0, os.path.join(os.path.dirname(os.path.dirname(exe)), "lib"))
-    for r in roots:
-        hits = glob.glob(os.path.join(r, "oclgrind", "liboclgrind-rt-icd.so")) + \
-            glob.glob(os.path.join(r, "liboclgrind-rt-icd.so"))
-        if hits:
-            return hits[0]
-    return None
-
-
-ICD = oclgrind_icd()
+ICD = next((lib for what, lib, _ in optional_icds() if "Oclgrind" in what), None)
 pytestmark = pytest.mark.skipif(ICD is None, reason="Oclgrind is not installed (apt install oclgrind)")
 
 

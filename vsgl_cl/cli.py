@@ -162,7 +162,7 @@ def _render(a) -> int:
 
 
 def _devices(a) -> int:
-    from .device import DeviceError, choose_device, devices
+    from .device import DeviceError, choose_device, devices, optional_icds
 
     rows = devices()
     try:
@@ -175,6 +175,11 @@ def _devices(a) -> int:
         print(f"{mark} {spec:6s} {name}  [{plat}, {ver}]")
     if default is None:
         print(f"no default device: {why}")
+    named = os.environ.get("OCL_ICD_FILENAMES", "").split(":")
+    for what, lib, env in optional_icds():
+        if lib not in named:
+            exports = " ".join(f"{k}={v}" for k, v in {"OCL_ICD_FILENAMES": lib, **env}.items())
+            print(f"also installed, not listed: {what}; to list it: export {exports}")
     print("* = default (set PYOPENCL_CTX or pass --device SPEC to choose another)")
     return 0
 

@@ -65,6 +65,32 @@ def devices() -> list[tuple[str, str, str, str]]:
     return out
 
 
+def optional_icds() -> list[tuple[str, str, dict]]:
+    """OpenCL implementations installed here that the ICD loader lists only when named in
+    OCL_ICD_FILENAMES (README): (what, library, environment to export). Intel's CPU runtime from
+    pip (intel-opencl-rt, in this Python's prefix: its libraries need LD_LIBRARY_PATH too) and
+    Oclgrind (Debian's package registers no ICD file)."""
+    import glob
+    import shutil
+    import sys
+
+    out = []
+    lib = os.path.join(sys.prefix, "lib")
+    intel = os.path.join(lib, "libintelocl.so")
+    if os.path.isfile(intel):
+        out.append(("Intel's OpenCL CPU runtime (intel-opencl-rt)", intel, {"LD_LIBRARY_PATH": lib}))
+    roots = ["/usr/lib", "/usr/local/lib", "/usr/lib/x86_64-linux-gnu"]
+    exe = shutil.which("oclgrind")
+    if exe:
+        roots.insert(0, os.path.join(os.path.dirname(os.path.dirname(exe)), "lib"))
+    for r in roots:
+        hits = glob.glob(os.path.join(r, "oclgrind", "liboclgrind-rt-icd.so")) + glob.glob(os.path.join(r, "liboclgrind-rt-icd.so"))
+        if hits:
+            out.append(("the Oclgrind simulator", hits[0], {}))
+            break
+    return out
+
+
 def _pocl_version(platform) -> tuple:
     m = re.search(r"PoCL (\d+)\.(\d+)(?:-rc(\d+))?", platform.version)
     if not m:
