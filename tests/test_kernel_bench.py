@@ -189,6 +189,15 @@ def test_quick_harness_structure(quick_run):
     assert res["device"]["name"] in stdout and f"Implementation: {impl} |" in stdout
     assert ("PoCL" in impl) == ("PoCL" in res["device"]["platform_version"])
     assert all(f"| {k} |" in stdout for k in res["ratios"])
+    # each ratio's range over the interleaved runs; a ratio of medians lies within the range of the
+    # per-run ratios (order statistics are monotone), except shading's, whose ceiling is the best
+    # probe by medians
+    assert set(res["ratio_range"]) == set(res["ratios"])
+    for k, (lo, hi) in res["ratio_range"].items():
+        assert math.isfinite(lo) and 0 < lo <= hi, k
+        assert f"| {k} | {res['ratios'][k]:.3g} | {lo:.3g} - {hi:.3g} |" in stdout, k
+        if k != "shading_vs_fma_probe":
+            assert lo * (1 - 1e-9) <= res["ratios"][k] <= hi * (1 + 1e-9), (k, lo, res["ratios"][k], hi)
 
 
 def test_quick_harness_consistency(quick_run):

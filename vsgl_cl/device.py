@@ -78,7 +78,10 @@ def optional_icds() -> list[tuple[str, str, dict]]:
     lib = os.path.join(sys.prefix, "lib")
     intel = os.path.join(lib, "libintelocl.so")
     if os.path.isfile(intel):
-        out.append(("Intel's OpenCL CPU runtime (intel-opencl-rt)", intel, {"LD_LIBRARY_PATH": lib}))
+        what = "Intel's OpenCL CPU runtime (intel-opencl-rt)"
+        if not os.path.isfile(os.path.join(lib, "libimf.so")):   # not among its declared requirements
+            what += " without its compiler runtime (pip install intel-cmplr-lib-rt first)"
+        out.append((what, intel, {"LD_LIBRARY_PATH": lib}))
     roots = ["/usr/lib", "/usr/local/lib", "/usr/lib/x86_64-linux-gnu"]
     exe = shutil.which("oclgrind")
     if exe:

@@ -1313,6 +1313,7 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
         per[name] = {"rays": tr.rays_traced - n0, "seconds": time.perf_counter() - t0}
     return {"rays": rays, "threads": raycast.THREADS, "pipeline_rays_per_s": rays / _med(times["pipeline"]),
             "bare_rays_per_s": rays / _med(times["bare"]), "bare_1thread_rays_per_s": rays / _med(times["bare_1thread"]),
+            "per_run_s": {"pipeline": times["pipeline"], "bare": times["bare"]},
             "stages": {k: {"rays": v["rays"], "rays_per_s": v["rays"] / max(v["seconds"], 1e-9)} for k, v in per.items()}}
 
 
@@ -1609,6 +1610,17 @@ def _run(P, pipe, say, t_start, quick):
         "embree_pipeline_vs_bare": embree["pipeline_rays_per_s"] / embree["bare_rays_per_s"],
     }
     met = {k: (ratios[k] >= v if op == ">=" else ratios[k] <= v) for k, (op, v) in TARGETS.items()}
+    # The same ratios run by run (each run times every stage once, interleaved): their range says
+    # how far one run of this machine can stray from the medians above.
+    per_run = {
+        "shading_vs_fma_probe": [flops_per_pixel * npad / ts / max(top[j]["flop"] / times[f"fma_probe{j}"][i] for j in range(len(top)))
+                                 for i, ts in enumerate(times["sg_shading"])],
+        "vsgl_vs_vpl_cost": [(ts / K) / (tv / vpl_eq.count) for ts, tv in zip(times["sg_shading"], times["vpl_gather"])],
+        "opencl_vs_numpy": [tn / to for tn, to in zip(nt["numpy"], nt["opencl"])],
+        "mip_vs_copy_bandwidth": [(pipe.mip_bytes() / tm) / (copy_bytes / tc) for tm, tc in zip(times["mip_reduce"], times["copy"])],
+        "embree_pipeline_vs_bare": [tb / tp for tp, tb in zip(embree["per_run_s"]["pipeline"], embree["per_run_s"]["bare"])],
+    }
+    ratio_range = {k: [float(min(v)), float(max(v))] for k, v in per_run.items()}
     fl = {"per_pair": f_pair, "per_lobe": f_lobe, "per_pixel_measured_set": flops_per_pixel,
           "shade_diffuse": f_d, "shade_glossy": f_s, "executed_fraction_at_most": executed / (flops_per_pixel * npad),
           "groups": {"count": int(need_d.size), "no_diffuse": int(np.sum(~need_d)), "no_glossy": int(np.sum(~need_s)),
@@ -1624,7 +1636,8 @@ def _run(P, pipe, say, t_start, quick):
         "device": env["device"], "environment": env, "preset": {k: list(v) if isinstance(v, tuple) else v for k, v in P.items()},
         "quick": bool(quick), "scene": pipe.scene.name, "pixels": pipe.gb["npix"], "npad": npad, "vsgls": K,
         "rsm_texels": texels, "defines": pipe.defines,
-        "ratios": ratios, "targets": {k: f"{op} {v}" for k, (op, v) in TARGETS.items()}, "targets_met": met,
+        "ratios": ratios, "ratio_range": ratio_range, "targets": {k: f"{op} {v}" for k, (op, v) in TARGETS.items()},
+        "targets_met": met,
         "peak": {**peak, "fma_probe_gflops": stages["fma_probe"]["gflops"],
                  "fma_probe_vs_peak": stages["fma_probe"]["gflops"] / peak["gflops"] if peak.get("gflops") else None},
         "stages": stages, "fma_probe_shapes": shapes, "fma_probe_best": best, "flops": fl,
@@ -1676,9 +1689,13 @@ def table(res: dict) -> str:
          f"Inputs: {res['scene']}, {res['pixels']} pixels ({res['npad']} computed), {res['vsgls']} VSGLs "
          f"(active lobes: {res['flops']['active_lobes']['diffuse']} diffuse, {res['flops']['active_lobes']['specular']} "
          f"specular), {res['rsm_texels']} RSM texels; medians of {res['preset']['runs']} interleaved runs", "",
-         "## Ratios (same run, same device)", "", "| ratio | value | target | met |", "| --- | ---: | ---: | :---: |"]
+         "## Ratios (same run, same device)", "",
+         "Value: from the stages' median times; range: the same ratio in each interleaved run alone.", "",
+         "| ratio | value | range over runs | target | met |", "| --- | ---: | ---: | ---: | :---: |"]
+    rr = res.get("ratio_range", {})   # absent from tables written before it was added
     for k, v in r.items():
-        L.append(f"| {k} | {v:.3g} | {res['targets'][k]} | {'yes' if res['targets_met'][k] else 'NO'} |")
+        span = f"{rr[k][0]:.3g} - {rr[k][1]:.3g}" if k in rr else "-"
+        L.append(f"| {k} | {v:.3g} | {span} | {res['targets'][k]} | {'yes' if res['targets_met'][k] else 'NO'} |")
     peak = f"{pk['gflops']:.0f} GFLOP/s = {pk['cores']} {pk.get('unit', 'cores')} x {pk['clock_mhz']} MHz x " \
            f"{pk['lanes']} lanes x 2 x {pk['fma_ports']} FMA ports" if pk.get("gflops") else pk.get("why", "n/a")
     best = res["fma_probe_best"]
