@@ -9,25 +9,14 @@ argv[1]: JSON list of {"scene": shipped scene name, "method": ..., "opts": {...}
 "i": index} (default 8 x 8, options over BASE, index = position in the list).
 stdout: per configuration {"i": i, "aovs": {name: [finite, max |a - b| / max |b|]}}.
 """
-import copy
 import json
-import os
 import sys
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from test_scenes import SCENE_FILES, SCENE_IDS, _small   # this script's folder is tests/
+
 BASE = dict(rsm_resolution=8, vsgl_count=8, vpl_count=8, reference_spp=4)
-
-
-def tiny_scene(name, width=8, height=8):
-    from vsgl_cl.scene import load_scene
-
-    path = os.path.join(ROOT, "scenes", f"{name}.json")
-    with open(path, encoding="utf-8") as fh:
-        d = copy.deepcopy(json.load(fh))
-    d["camera"]["resolution"] = [width, height]
-    return load_scene(d, base_dir=os.path.dirname(path))
 
 
 def render(scene, device, method, opts):
@@ -42,7 +31,9 @@ def main():
     for k, c in enumerate(json.loads(sys.argv[1])):
         i = c.get("i", k)
         print(f"@@config {i}", file=sys.stderr, flush=True)
-        scene = tiny_scene(c["scene"], *c.get("res", (8, 8)))
+        from vsgl_cl import load_scene
+
+        scene = load_scene(_small(SCENE_FILES[SCENE_IDS.index(c["scene"])], *c.get("res", (8, 8))))
         a, build = render(scene, "oclgrind", c["method"], c.get("opts", {}))
         b, _ = render(scene, None, c["method"], c.get("opts", {}))
         aovs = {}

@@ -182,15 +182,9 @@ def test_padded_launches_change_no_pixel():
     in work-groups of a power of two with its extra work-items returning, and the images are
     those of the exact launches to the bit. (tests/test_oclgrind.py runs the padded launches
     under Oclgrind's bounds checks: the simulator is a pad_launches device.)"""
-    import json as _json
+    from test_scenes import SCENE_FILES, SCENE_IDS, _small
 
-    from vsgl_cl.scene import load_scene
-
-    SCENES_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
-    with open(os.path.join(SCENES_DIR, "cornell_glossy.json"), encoding="utf-8") as fh:
-        d = _json.load(fh)
-    d["camera"]["resolution"] = [13, 7]
-    scene = load_scene(d, base_dir=SCENES_DIR)
+    scene = vsgl_cl.load_scene(_small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 13, 7))
     images, exact, guarded = {}, {}, {"direct_light", "generate_fis", "sg_emission_prepare", "sg_shade", "vpl_gather"}
     for pad in (False, True):
         with vsgl_cl.Renderer(scene, rsm_resolution=16, vsgl_count=16, vpl_count=16) as r:

@@ -51,15 +51,22 @@ def reports(stderr: str) -> dict:
     return out
 
 
-def run_job(configs, uninitialized, env=None, timeout=900):
-    """Run oclgrind_job.py over `configs`, split across the CPU's cores (one process each: the
-    simulator runs one work-item at a time). -> (rows in config order, reports per marker)."""
+def oclgrind_env(uninitialized=True, **extra):
+    """The environment of a process that sees Oclgrind (listed first) with its API and (if asked)
+    uninitialised-value checks on."""
     e = dict(os.environ, OCL_ICD_FILENAMES=ICD, OCLGRIND_CHECK_API="1",
-             OCLGRIND_UNINITIALIZED="1" if uninitialized else "0", **(env or {}))
+             OCLGRIND_UNINITIALIZED="1" if uninitialized else "0", **extra)
     e.pop("PYOPENCL_CTX", None)   # a platform index: Oclgrind is listed first
     # pyopencl's binary cache is not safe across processes: one may read an entry another is
     # still writing ("invalid info file for cache key", a warning) when both build a new kernel
     e["PYOPENCL_NO_CACHE"] = "1"
+    return e
+
+
+def run_job(configs, uninitialized, env=None, timeout=900):
+    """Run oclgrind_job.py over `configs`, split across the CPU's cores (one process each: the
+    simulator runs one work-item at a time). -> (rows in config order, reports per marker)."""
+    e = oclgrind_env(uninitialized, **(env or {}))
     jobs = max(1, min(os.cpu_count() or 1, 4, len(configs)))
     parts = [[dict(c, i=i) for i, c in enumerate(configs) if i % jobs == j] for j in range(jobs)]
     procs = [subprocess.Popen([sys.executable, os.path.join(HERE, "oclgrind_job.py"), json.dumps(part)], env=e,
@@ -170,8 +177,7 @@ for name, args in (("past_end", (x, y, np.int32(4))), ("uninit", (y,))):
     rt.queue.finish()
 print("@@done", file=sys.stderr, flush=True)
 """)
-    e = dict(os.environ, OCL_ICD_FILENAMES=ICD, OCLGRIND_CHECK_API="1", OCLGRIND_UNINITIALIZED="1")
-    p = subprocess.run([sys.executable, str(script)], env=e, capture_output=True, text=True, timeout=300)
+    p = subprocess.run([sys.executable, str(script)], env=oclgrind_env(), capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     rep = reports(p.stderr)
     assert any("Invalid read" in l for l in rep["config past_end"]), rep
@@ -193,9 +199,7 @@ print(json.dumps({"default": device.choose_device().platform.name, "cpu": device
                   "gpu": gpu, "named": rt.device.platform.name, "build": [rt.vw, rt.plain_math],
                   "options": rt.build_options(rt.base_defines)}))
 """
-    e = dict(os.environ, OCL_ICD_FILENAMES=ICD)
-    e.pop("PYOPENCL_CTX", None)
-    p = subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True, timeout=120)
+    p = subprocess.run([sys.executable, "-c", code], env=oclgrind_env(), capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout.strip().splitlines()[-1])
     assert r["named"] == "Oclgrind" and r["build"] == [1, 0]

@@ -11,7 +11,6 @@ The reference estimates each pixel's footprint average (reference.py, "What is e
 mean of L(x(s) -> v(s)) over uniform image-plane points s of the pixel, x(s) the camera ray's
 hit. The oracles take that mean by tensor Gauss-Legendre over the pixel (_footprint_mean); in
 these scenes every pixel lies wholly on one plate, so its coverage is 1."""
-import dataclasses
 import os
 
 import numpy as np
@@ -387,8 +386,7 @@ def test_vndf_sampler_and_weight_integrate_the_specular_albedo(roughness, vz, sm
 
 # --------------------------------------------------------------------------- 4. determinism, noise, shipped scene
 def _small(name, res):
-    s = vsgl_cl.load_scene(os.path.join(SCENES, f"{name}.json"))
-    return dataclasses.replace(s, camera=dataclasses.replace(s.camera, width=res, height=res))
+    return vsgl_cl.load_scene(os.path.join(SCENES, f"{name}.json")).with_resolution(res, res)
 
 
 @pytest.fixture(scope="module")

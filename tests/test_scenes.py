@@ -29,11 +29,11 @@ def _raw(path):
         return json.load(fh)
 
 
-def _small(path, res=TEST_RES):
-    """The scene as a dict at res x res, with mesh paths made absolute (a dict scene resolves
-    relative paths against the working directory, not the scene file)."""
+def _small(path, res=TEST_RES, height=None):
+    """The scene as a dict at res x res (res x height), with mesh paths made absolute (a dict
+    scene resolves relative paths against the working directory, not the scene file)."""
     d = copy.deepcopy(_raw(path))
-    d["camera"]["resolution"] = [res, res]
+    d["camera"]["resolution"] = [res, res if height is None else height]
     base = os.path.dirname(os.path.abspath(path))
     for o in d["objects"]:
         if o["type"] == "mesh":

@@ -4,7 +4,6 @@ Bad input exits 2 with one line `error: ...` on stderr and writes no file."""
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 
@@ -128,8 +127,7 @@ def _render(a) -> int:
 
     scene = load_scene(a.scene)
     if a.resolution is not None:
-        scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=a.resolution[0],
-                                                                      height=a.resolution[1]))
+        scene = scene.with_resolution(*a.resolution)
     out = a.output or f"{scene.name}.exr"
     ext = os.path.splitext(out)[1].lower()
     if ext not in (".exr", ".png"):

@@ -1612,12 +1612,13 @@ def _run(P, pipe, say, t_start, quick):
     met = {k: (ratios[k] >= v if op == ">=" else ratios[k] <= v) for k, (op, v) in TARGETS.items()}
     # The same ratios run by run (each run times every stage once, interleaved): their range says
     # how far one run of this machine can stray from the medians above.
+    mip_bytes = stages["mip_reduce"]["bytes"]
     per_run = {
         "shading_vs_fma_probe": [flops_per_pixel * npad / ts / max(top[j]["flop"] / times[f"fma_probe{j}"][i] for j in range(len(top)))
                                  for i, ts in enumerate(times["sg_shading"])],
         "vsgl_vs_vpl_cost": [(ts / K) / (tv / vpl_eq.count) for ts, tv in zip(times["sg_shading"], times["vpl_gather"])],
         "opencl_vs_numpy": [tn / to for tn, to in zip(nt["numpy"], nt["opencl"])],
-        "mip_vs_copy_bandwidth": [(pipe.mip_bytes() / tm) / (copy_bytes / tc) for tm, tc in zip(times["mip_reduce"], times["copy"])],
+        "mip_vs_copy_bandwidth": [(mip_bytes / tm) / (copy_bytes / tc) for tm, tc in zip(times["mip_reduce"], times["copy"])],
         "embree_pipeline_vs_bare": [tb / tp for tp, tb in zip(embree["per_run_s"]["pipeline"], embree["per_run_s"]["bare"])],
     }
     ratio_range = {k: [float(min(v)), float(max(v))] for k, v in per_run.items()}

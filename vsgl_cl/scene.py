@@ -238,6 +238,10 @@ class Scene:
         lights[index] = light
         return replace(self, lights=tuple(lights))
 
+    def with_resolution(self, width: int, height: int) -> "Scene":
+        """The scene with its camera's image size changed (render --resolution)."""
+        return replace(self, camera=replace(self.camera, width=int(width), height=int(height)))
+
     def animated(self, frame: int) -> "Scene":
         """The scene at animation frame `frame` (light `animation.light` moved along the path)."""
         if self.animation is None:
