@@ -252,6 +252,20 @@ def test_quick_harness_consistency(quick_run):
     assert res["embree"]["rays"] > 0 and res["embree"]["bare_rays_per_s"] > 0
 
 
+def test_compare_reads_a_fresh_run(quick_run, tmp_path):
+    """`bench compare` takes what `bench kernels --json` writes now, beside a committed table."""
+    from vsgl_cl import bench_compare as bc
+
+    _, res, _ = quick_run
+    fresh = tmp_path / "fresh.json"
+    fresh.write_text(json.dumps(res))
+    committed = os.path.join(os.path.dirname(__file__), "..", "bench", "results", "kernels_pocl3.1.json")
+    md = bc.compare_table([bc.load(committed), bc.load(str(fresh))], [committed, str(fresh)])
+    assert "Inputs differ" in md and "(--quick)" in md   # quick inputs against the full preset's
+    for k, (lo, hi) in res["ratio_range"].items():
+        assert f"{res['ratios'][k]:.3g} ({lo:.3g} - {hi:.3g}) {'yes' if res['targets_met'][k] else 'NO'}" in md, k
+
+
 def test_bad_json_folder_fails_fast(tmp_path, capsys):
     assert cli.main(["bench", "kernels", "--quick", "--json", str(tmp_path / "no" / "x.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -118,6 +118,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "(under 2 minutes)")
     kb.add_argument("--json", default=None, metavar="OUT", help="also write the results as JSON to OUT")
     kb.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
+    cmp_ = bsub.add_parser("compare", help="several `bench kernels --json` results side by side",
+                           description="One table of the ratios and stage throughputs of several `vsgl-cl bench "
+                                       "kernels --json` files (devices, OpenCL implementations), the first column "
+                                       "the baseline of the 'x first' rows. Prints it; -o also writes it.")
+    cmp_.add_argument("files", nargs="+", metavar="JSON", help="`vsgl-cl bench kernels --json` outputs")
+    cmp_.add_argument("-o", "--output", default=None, metavar="OUT", help="also write the table (Markdown) to OUT")
     return p
 
 
@@ -185,9 +191,20 @@ def _devices(a) -> int:
 def _bench(a) -> int:
     from . import bench
 
-    if a.device:
+    if getattr(a, "device", None):
         os.environ["PYOPENCL_CTX"] = a.device
-    if a.bench == "effects":
+    if a.bench == "compare":   # no device: reads JSON files only
+        from . import bench_compare
+        from .io import atomic_path
+
+        md = bench_compare.compare_table([bench_compare.load(f) for f in a.files], a.files)
+        print(md, end="")
+        if a.output:
+            with atomic_path(a.output) as tmp:
+                with open(tmp, "w", encoding="utf-8") as fh:
+                    fh.write(md)
+            print(f"wrote {a.output}", file=sys.stderr)
+    elif a.bench == "effects":
         res = bench.effects_bench(a.scenes or None, resolution=32 if a.quick else None, runs=3 if a.quick else 5,
                                   progress=lambda r: print(f"  {r['scene']}: auto {r['auto_ms']:.1f} ms, "
                                                            f"all {r['all_ms']:.1f} ms", flush=True))

@@ -1,0 +1,100 @@
+"""`vsgl-cl bench compare`: the committed `bench kernels` results side by side (vsgl_cl/bench_compare.py)."""
+import copy
+import json
+import os
+import re
+
+import pytest
+
+from vsgl_cl import bench_compare as bc
+from vsgl_cl import cli
+
+RESULTS = os.path.join(os.path.dirname(__file__), "..", "bench", "results")
+FILES = [os.path.join(RESULTS, f) for f in ("kernels_pocl3.0.json", "kernels_pocl3.1.json", "kernels_intel2026.2.json")]
+
+
+def _cells(md: str, label: str) -> list[str]:
+    """The cells after the label of the table row `label` (escaped pipes kept inside cells)."""
+    for line in md.splitlines():
+        parts = [c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]]
+        if parts and parts[0] == label:
+            return parts[1:]
+    raise AssertionError(f"no row {label!r}")
+
+
+@pytest.fixture(scope="module")
+def committed():
+    return [bc.load(f) for f in FILES]
+
+
+def test_every_column_is_its_file(committed):
+    md = bc.compare_table(committed, FILES)
+    assert _cells(md, "") == [bc.implementation(r) for r in committed]
+    assert bc.implementation(committed[0]).startswith("PoCL 3.0") and bc.implementation(committed[2]).startswith("Intel")
+    assert _cells(md, "file") == [f"`{os.path.basename(f)}`" for f in FILES]
+    for k in committed[0]["ratios"]:
+        cells = _cells(md, f"**{k}** ({committed[0]['targets'][k]})")
+        for r, c in zip(committed, cells):
+            assert c.startswith(f"{r['ratios'][k]:.3g}") and c.endswith("yes" if r["targets_met"][k] else "NO"), (k, c)
+            rr = r.get("ratio_range", {}).get(k)
+            assert (f"({rr[0]:.3g} - {rr[1]:.3g})" in c) if rr else ("(" not in c), (k, c)
+    for r, c in zip(committed, _cells(md, "Embree in the pipeline")):
+        assert c == bc._si(r["embree"]["pipeline_rays_per_s"], "rays/s")
+
+
+def test_speedups_are_against_the_first_column(committed):
+    md = bc.compare_table(committed, FILES)
+    for label, stage, field in (("SG shading", "sg_shading", "pairs_per_s"), ("VPL gather", "vpl_gather", "pairs_per_s"),
+                                ("mip reduction", "mip_reduce", "gb_per_s")):
+        base = committed[0]["stages"][stage][field]
+        want = [f"{r['stages'][stage][field] / base:.2f}x" for r in committed]
+        assert _cells(md, f"{label}, x first") == want and want[0] == "1.00x"
+    # one column: no speedup rows
+    assert "x first" not in bc.compare_table(committed[:1])
+
+
+def test_rows_are_well_formed_markdown(committed):
+    md = bc.compare_table(committed, FILES)
+    rows = [l for l in md.splitlines() if l.startswith("|")]
+    widths = {len(re.split(r"(?<!\\)\|", l)) for l in rows}
+    assert len(widths) == 1, widths   # PoCL's device type "ALL | CPU" is escaped, not a column
+    assert "ALL \\| CPU" in md
+
+
+def test_inputs_that_differ_are_flagged(committed):
+    assert "in every column" in bc.compare_table(committed)
+    other = copy.deepcopy(committed[1])
+    other["pixels"], other["quick"] = 4096, True
+    md = bc.compare_table([committed[0], other])
+    assert "Inputs differ" in md and "(--quick)" in _cells(md, "inputs")[1]
+
+
+@pytest.mark.parametrize("edit, field", [
+    (lambda r: r.pop("ratios"), "'ratios'"),
+    (lambda r: r["stages"]["sg_shading"].pop("pairs_per_s"), "stages.sg_shading.pairs_per_s"),
+    (lambda r: r["embree"].pop("bare_rays_per_s"), "embree.bare_rays_per_s"),
+])
+def test_incomplete_results_are_refused_naming_the_field(tmp_path, committed, edit, field):
+    r = copy.deepcopy(committed[0])
+    edit(r)
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(r))
+    with pytest.raises(ValueError, match=re.escape(field)) as e:
+        bc.load(str(p))
+    assert str(p) in str(e.value)
+
+
+def test_cli_prints_and_writes_atomically(tmp_path, capsys):
+    out = tmp_path / "compare.md"
+    assert cli.main(["bench", "compare", *FILES[:2], "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert out.read_text() == printed and _cells(printed, "")[1] == "PoCL 3.1"
+    # a later run with a bad file fails before writing: the good table stays as it was
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    for argv in ([FILES[0], str(bad)], [FILES[0], str(tmp_path / "missing.json")], [str(tmp_path)]):
+        assert cli.main(["bench", "compare", *argv, "-o", str(out)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: ") and str(tmp_path) in err[0], err
+    assert out.read_text() == printed
+    assert [p.name for p in tmp_path.iterdir()] and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
