@@ -17,12 +17,13 @@ def test_gpu_check_script_dry_run(tmp_path):
                        text=True, timeout=600)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
     files = sorted(os.listdir(out))
-    assert files == ["bench_stderr.txt", "cornell_glossy_gpu.exr", "env.txt", "kernels_gpu.json", "kernels_gpu.md",
-                     "pytest_gpu.txt"], files
+    assert files == ["bench_stderr.txt", "cornell_glossy_gpu.exr", "env.txt", "kernels_compare.md", "kernels_gpu.json",
+                     "kernels_gpu.md", "pytest_gpu.txt"], files
     assert len(files) <= 8   # what a device call brings back
     env_txt = (out / "env.txt").read_text()
     assert "dry run" in env_txt and "bench rc=0" in env_txt and "pytest rc=0" in env_txt, env_txt
     res = json.loads((out / "kernels_gpu.json").read_text())
     assert res["quick"] is True and set(res["ratios"]) == set(res["ratio_range"])
     assert "## Ratios" in (out / "kernels_gpu.md").read_text()
+    assert "compare rc=0" in env_txt and "| `kernels_gpu.json` |" in (out / "kernels_compare.md").read_text()
     assert " passed" in (out / "pytest_gpu.txt").read_text()

@@ -4,7 +4,8 @@
 #   then:  run(command="bash bench/gpu/check.sh", carry=[".whl"], timeout_s=600)
 # It installs the carried wheels, finds NVIDIA's OpenCL driver (libnvidia-opencl.so.1) and names
 # it to pyopencl's ICD loader, then, on the GPU: `vsgl-cl devices`, `vsgl-cl bench kernels` (the
-# full preset: the committed table), a render, and the test suite (with no CPU OpenCL device
+# full preset: the committed table) and its column beside the committed CPU tables (`bench
+# compare`), a render, and the test suite (with no CPU OpenCL device
 # installed there, the default device is the GPU). Everything lands in $OUT (at most 8 files).
 set -uo pipefail
 cd "$(dirname "$0")/../.."
@@ -48,6 +49,10 @@ timeout 330 python3 -m vsgl_cl.cli bench kernels $quick --device $dev --json "$o
   > "$out/kernels_gpu.md" 2> "$out/bench_stderr.txt"
 stamp "bench rc=$?"
 tail -3 "$out/bench_stderr.txt"
+# the new column beside the committed CPU tables (reads JSON only: seconds)
+python3 -m vsgl_cl.cli bench compare bench/results/kernels_pocl3.1.json bench/results/kernels_intel2026.2.json \
+  "$out/kernels_gpu.json" > "$out/kernels_compare.md" 2>> "$out/bench_stderr.txt"
+stamp "compare rc=$?"
 
 stamp "render cornell_glossy on the GPU"
 python3 -m vsgl_cl.cli render scenes/cornell_glossy.json --method vsgl --device $dev -o "$out/cornell_glossy_gpu.exr" \
