@@ -91,9 +91,15 @@ def test_devices_and_choice(monkeypatch):
     spec = rows[0][0]
     monkeypatch.delenv("PYOPENCL_CTX", raising=False)
     default = device.choose_device()
-    assert default.type & cl.device_type.CPU   # the default is a CPU device when one exists
+    real_cpu = [d for p in cl.get_platforms() for d in p.get_devices()
+                if d.type & cl.device_type.CPU and not device.is_simulator(d)]
+    if real_cpu:   # the default is a CPU device when one exists
+        assert default.type & cl.device_type.CPU and not device.is_simulator(default)
+        assert device.choose_device("cpu").type & cl.device_type.CPU
+    else:          # a GPU machine without PoCL (bench/gpu/check.sh): "cpu" names nothing
+        with pytest.raises(DeviceError, match="nothing matches 'cpu'"):
+            device.choose_device("cpu")
     assert device.choose_device(spec).name.strip() == rows[0][2]
-    assert device.choose_device("cpu").type & cl.device_type.CPU
     monkeypatch.setenv("PYOPENCL_CTX", spec)
     assert device.choose_device().name.strip() == rows[0][2]
     for bad in ("99:0", "no-such-device"):

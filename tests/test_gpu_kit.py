@@ -6,9 +6,22 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+def _has_cpu_device() -> bool:
+    import pyopencl as cl
+
+    from vsgl_cl.device import is_simulator
+
+    return any(d.type & cl.device_type.CPU and not is_simulator(d) for p in cl.get_platforms() for d in p.get_devices())
+
+
+# The dry run is the CPU stand-in for the GPU run; on the GPU machine itself (no PoCL there) the
+# real run is what happens, so there is nothing to stand in for.
+@pytest.mark.skipif(not _has_cpu_device(), reason="no CPU OpenCL device: the dry run uses --device cpu")
 def test_gpu_check_script_dry_run(tmp_path):
     out = tmp_path / "out"
     env = dict(os.environ, DRY_RUN="1", OUT=str(out), TESTS="tests/test_io.py",

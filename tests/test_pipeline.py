@@ -294,6 +294,10 @@ def test_the_gpu_build_renders_the_cpu_image(monkeypatch, method):
     on PoCL, 2.6e-6 on Intel's OpenCL CPU runtime (its built-ins, within OpenCL's ulp bounds, are
     less accurate: erf and erfc may be 16 ulp off)."""
     d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 16)
+    # both builds named, so the test means the same under any VSGL_* environment and on a GPU
+    # (where the default build is the second one)
+    monkeypatch.setenv("VSGL_VECTOR_WIDTH", "16")
+    monkeypatch.setenv("VSGL_PLAIN_MATH", "15")
     with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=64) as r:
         cpu = r.render(method)
         assert r.runtime.vw == 16 and r.runtime.plain_math == 15
