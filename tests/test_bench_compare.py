@@ -63,16 +63,29 @@ def test_rows_are_well_formed_markdown(committed):
 
 def test_inputs_that_differ_are_flagged(committed):
     assert "in every column" in bc.compare_table(committed)
+    # another image size (a GPU run at --pixels 1024): throughputs per pair still compare
     other = copy.deepcopy(committed[1])
     other["pixels"], other["quick"] = 4096, True
     md = bc.compare_table([committed[0], other])
-    assert "Inputs differ" in md and "(--quick)" in _cells(md, "inputs")[1]
+    assert "Image sizes differ" in md and "(--quick)" in _cells(md, "inputs")[1] and "x first" in md
+    # other work (VSGL count): only the ratios compare, no row divides throughputs
+    other["vsgls"] = 128
+    md = bc.compare_table([committed[0], other])
+    assert "Inputs differ" in md and "x first" not in md
 
 
 @pytest.mark.parametrize("edit, field", [
     (lambda r: r.pop("ratios"), "'ratios'"),
     (lambda r: r["stages"]["sg_shading"].pop("pairs_per_s"), "stages.sg_shading.pairs_per_s"),
     (lambda r: r["embree"].pop("bare_rays_per_s"), "embree.bare_rays_per_s"),
+    (lambda r: r["ratios"].update(opencl_vs_numpy=None), "ratios.opencl_vs_numpy"),
+    (lambda r: r["ratios"].update(opencl_vs_numpy="30"), "ratios.opencl_vs_numpy"),
+    (lambda r: r["stages"].update(sg_shading=[1, 2]), "stages.sg_shading.pairs_per_s"),
+    (lambda r: r["stages"]["vpl_gather"].update(pairs_per_s=True), "stages.vpl_gather.pairs_per_s"),
+    (lambda r: r.update(environment=None), "'environment'"),
+    (lambda r: r.update(ratio_range={"opencl_vs_numpy": [1]}), "ratio_range"),
+    (lambda r: r["peak"].update(gflops="fast"), "peak.gflops"),
+    (lambda r: r.update(pixels="many"), "'pixels'"),
 ])
 def test_incomplete_results_are_refused_naming_the_field(tmp_path, committed, edit, field):
     r = copy.deepcopy(committed[0])
@@ -98,3 +111,8 @@ def test_cli_prints_and_writes_atomically(tmp_path, capsys):
         assert len(err) == 1 and err[0].startswith("error: ") and str(tmp_path) in err[0], err
     assert out.read_text() == printed
     assert [p.name for p in tmp_path.iterdir()] and not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    # an unwritable -o is refused before anything is read or printed, naming -o
+    for o in (tmp_path / "no" / "x.md", tmp_path):
+        assert cli.main(["bench", "compare", FILES[0], "-o", str(o)]) == 2
+        got = capsys.readouterr()
+        assert got.out == "" and got.err.startswith("error: -o: ") and len(got.err.strip().splitlines()) == 1, got

@@ -16,7 +16,13 @@ def _has_cpu_device() -> bool:
 
     from vsgl_cl.device import is_simulator
 
-    return any(d.type & cl.device_type.CPU and not is_simulator(d) for p in cl.get_platforms() for d in p.get_devices())
+    for p in cl.get_platforms():
+        try:
+            if any(d.type & cl.device_type.CPU and not is_simulator(d) for d in p.get_devices()):
+                return True
+        except cl.Error:   # a platform without devices
+            continue
+    return False
 
 
 # The dry run is the CPU stand-in for the GPU run; on the GPU machine itself (no PoCL there) the
@@ -36,7 +42,7 @@ def test_gpu_check_script_dry_run(tmp_path):
     env_txt = (out / "env.txt").read_text()
     assert "dry run" in env_txt and "bench rc=0" in env_txt and "pytest rc=0" in env_txt, env_txt
     res = json.loads((out / "kernels_gpu.json").read_text())
-    assert res["quick"] is True and set(res["ratios"]) == set(res["ratio_range"])
+    assert res["quick"] is True and res["preset"]["pixels"] == 48 and set(res["ratios"]) == set(res["ratio_range"])
     assert "## Ratios" in (out / "kernels_gpu.md").read_text()
     assert "compare rc=0" in env_txt and "| `kernels_gpu.json` |" in (out / "kernels_compare.md").read_text()
     assert " passed" in (out / "pytest_gpu.txt").read_text()

@@ -266,6 +266,28 @@ def test_compare_reads_a_fresh_run(quick_run, tmp_path):
         assert f"{res['ratios'][k]:.3g} ({lo:.3g} - {hi:.3g}) {'yes' if res['targets_met'][k] else 'NO'}" in md, k
 
 
+def test_pixels_override_and_numpy_subset(monkeypatch):
+    """--pixels N sets the camera's pixels per side (a GPU needs more than the presets' 128);
+    beyond NUMPY_PIXELS numpy shades an evenly strided subset, compared pixel for pixel with
+    OpenCL's, and opencl_vs_numpy compares time per pixel-VSGL pair."""
+    monkeypatch.setattr(kb, "NUMPY_PIXELS", 300)
+    res = kb.run(preset=TINY, pixels=40)
+    nres = res["numpy"]
+    assert res["preset"]["pixels"] == 40 and res["pixels"] == 40 * 40
+    valid = nres["pixels"]
+    assert 300 < valid <= 1600 and nres["numpy_pixels"] == 300
+    assert res["ratios"]["opencl_vs_numpy"] == pytest.approx(nres["numpy_ms"] * valid / 300 / nres["opencl_ms"])
+    assert nres["max_rel_diff_diffuse"] < 1e-4 and nres["max_rel_diff_glossy"] < 1e-3   # the same pixels
+    assert "on 300 of them (evenly strided" in kb.table(res)
+
+
+@pytest.mark.parametrize("bad", ["8", "5000", "x"])
+def test_bad_pixels_fail_fast(capsys, bad):
+    assert cli.main(["bench", "kernels", "--quick", "--pixels", bad]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--pixels" in err[0], err
+
+
 def test_bad_json_folder_fails_fast(tmp_path, capsys):
     assert cli.main(["bench", "kernels", "--quick", "--json", str(tmp_path / "no" / "x.json")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -36,14 +36,41 @@ def load(path: str) -> dict:
     for k in REQUIRED:
         if k not in res:
             raise ValueError(f"{path}: not a `vsgl-cl bench kernels --json` result (no field {k!r})")
+    for k in ("device", "environment", "ratios", "targets", "targets_met", "stages", "embree", "peak"):
+        if not isinstance(res[k], dict):
+            raise ValueError(f"{path}: field {k!r} is not an object")
+    numbers = [(f"ratios.{k}", v) for k, v in res["ratios"].items()]
+    numbers += [(k, res[k]) for k in ("pixels", "vsgls", "rsm_texels")]
     for stage, fields in STAGE_FIELDS.items():
+        st = res["stages"].get(stage)
         for f in fields:
-            if f not in res["stages"].get(stage, {}):
+            if not isinstance(st, dict) or f not in st:
                 raise ValueError(f"{path}: no field 'stages.{stage}.{f}'")
+            numbers.append((f"stages.{stage}.{f}", st[f]))
     for k in ("pipeline_rays_per_s", "bare_rays_per_s"):
         if k not in res["embree"]:
             raise ValueError(f"{path}: no field 'embree.{k}'")
+        numbers.append((f"embree.{k}", res["embree"][k]))
+    for name, v in numbers:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"{path}: field {name!r} is not a number ({v!r})")
+    rr = res.get("ratio_range", {})
+    if not isinstance(rr, dict) or not all(isinstance(v, list) and len(v) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) for v in rr.values()):
+        raise ValueError(f"{path}: field 'ratio_range' is not an object of [low, high] pairs")
+    peak = res["peak"].get("gflops")
+    if peak is not None and (isinstance(peak, bool) or not isinstance(peak, (int, float))):
+        raise ValueError(f"{path}: field 'peak.gflops' is not a number ({peak!r})")
     return res
+
+
+def check_output_path(path: str):
+    """ValueError naming -o unless `path` can be written (its folder exists, it is no folder)."""
+    d = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(d):
+        raise ValueError(f"-o: folder {d!r} does not exist")
+    if os.path.isdir(path):
+        raise ValueError(f"-o: {path!r} is a folder")
 
 
 def implementation(res: dict) -> str:
@@ -83,8 +110,14 @@ def compare_table(results: list[dict], names: list[str] | None = None) -> str:
          "Each column is one `vsgl-cl bench kernels --json` file as measured: ratios are that run's "
          "same-device ratios (value, range over its interleaved runs, target met), throughputs its medians.", ""]
     same = len({inputs(r) for r in results}) == 1
+    # Throughputs are per pair, texel, VSGL or ray, so image sizes may differ (a GPU needs a larger
+    # one to fill); another scene, VSGL count or RSM is other work, and then only ratios compare.
+    work = len({(r["scene"], r["vsgls"], r["rsm_texels"]) for r in results}) == 1
     L.append(f"Inputs: {inputs(first)} in every column." if same else
-             "Inputs differ between columns (see the Inputs row): compare their ratios, not their throughputs.")
+             "Image sizes differ between columns (see the inputs row); throughputs are per pair, texel, VSGL or "
+             "ray, so they compare, but a small image may not fill a device." if work else
+             "Inputs differ between columns (scene, VSGL count or RSM; see the inputs row): compare their "
+             "ratios; the throughputs come from different work, so no row divides them.")
     L += ["", row("", cols), "| --- |" + " --- |" * len(results),
           row("file", [f"`{os.path.basename(n)}`" for n in names]),
           row("device", [f"{r['device'].get('name', '?')} ({r['device'].get('type', '?')}, "
@@ -117,7 +150,7 @@ def compare_table(results: list[dict], names: list[str] | None = None) -> str:
             ("bare embreex", lambda r: _si(r["embree"]["bare_rays_per_s"], "rays/s"), None)]
     for label, cell, value in rows:
         L.append(row(label, [cell(r) for r in results]))
-        if value is not None and len(results) > 1:
+        if value is not None and len(results) > 1 and work:
             base = value(first)
             L.append(row(f"{label}, x first", [f"{value(r) / base:.2f}x" if base > 0 else "n/a" for r in results]))
     return "\n".join(L) + "\n"

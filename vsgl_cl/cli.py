@@ -117,6 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
     kb.add_argument("--quick", action="store_true", help="64^2 pixels, RSM 64, 128 VSGLs, short launches "
                     "(under 2 minutes)")
     kb.add_argument("--json", default=None, metavar="OUT", help="also write the results as JSON to OUT")
+    kb.add_argument("--pixels", type=int, default=None, metavar="N", help="camera pixels per side (default 128, "
+                    "--quick 64); a GPU needs about 1024 to fill its cores")
     kb.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     cmp_ = bsub.add_parser("compare", help="several `bench kernels --json` results side by side",
                            description="One table of the ratios and stage throughputs of several `vsgl-cl bench "
@@ -197,6 +199,8 @@ def _bench(a) -> int:
         from . import bench_compare
         from .io import atomic_path
 
+        if a.output:
+            bench_compare.check_output_path(a.output)   # before reading anything
         md = bench_compare.compare_table([bench_compare.load(f) for f in a.files], a.files)
         print(md, end="")
         if a.output:
@@ -230,7 +234,7 @@ def _bench(a) -> int:
 
         if a.json:
             kernel_bench.check_json_path(a.json)   # before minutes of work
-        res = kernel_bench.run(quick=a.quick, device=a.device,
+        res = kernel_bench.run(quick=a.quick, device=a.device, pixels=a.pixels,
                                progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True))
         print(kernel_bench.table(res))
         if a.json:

@@ -517,6 +517,11 @@ PRESETS = {
              "numpy_runs": 5, "whatif_runs": 5, "scaling": (0.25, 0.5, 0.75, 1.0), "probe_widths": (1, 2, 4, 8, 16),
              "probe_chains": (8, 16)},
 }
+# numpy shades at most this many pixels (evenly strided over the image); beyond it its time is taken
+# per pixel-VSGL pair (flat in the size: it works in chunks), so --pixels 1024 for a GPU costs
+# numpy seconds, not minutes, and OpenCL still shades the whole image.
+NUMPY_PIXELS = 16384
+PIXELS_RANGE = (16, 4096)   # --pixels: camera pixels per side
 TARGETS = {"shading_vs_fma_probe": (">=", 0.15), "vsgl_vs_vpl_cost": ("<=", 1.3), "opencl_vs_numpy": (">=", 30.0),
            "mip_vs_copy_bandwidth": (">=", 0.4), "embree_pipeline_vs_bare": (">=", 0.7)}
 
@@ -1466,10 +1471,17 @@ def _executed_line(res) -> str:
 
 
 # ============================================================================== the benchmark
-def run(quick: bool = False, device=None, progress=None, preset: dict | None = None) -> dict:
+def run(quick: bool = False, device=None, progress=None, preset: dict | None = None, pixels: int | None = None) -> dict:
     """Measure everything on one device (None: PYOPENCL_CTX, else the default device). Returns
-    the JSON-ready result: "device", "ratios", "targets", and the measurements behind them."""
+    the JSON-ready result: "device", "ratios", "targets", and the measurements behind them.
+    `pixels`: camera pixels per side instead of the preset's (128, quick 64); a GPU needs about
+    1024 to keep its cores busy (128^2 pixels are 16384 work-items at VW = 1)."""
     P = dict(preset or PRESETS["quick" if quick else "full"])
+    if pixels is not None:
+        lo, hi = PIXELS_RANGE
+        if isinstance(pixels, bool) or not isinstance(pixels, (int, np.integer)) or not lo <= pixels <= hi:
+            raise ValueError(f"--pixels: must be an integer in [{lo}, {hi}], got {pixels!r}")
+        P["pixels"] = int(pixels)
     say = progress or (lambda msg: None)
     t_start = time.perf_counter()
     say("pipeline inputs (Embree G-buffer, RSM, pyramid, VSGLs)")
@@ -1561,12 +1573,17 @@ def _run(P, pipe, say, t_start, quick):
     valid = np.flatnonzero(h["material"] >= 0)
     hv = {k: v[valid] for k, v in h.items()}
     gbv = pipe.upload(hv)
-    kd, ks, alpha = pipe.materials_of(hv)
+    # numpy's pixels: all of OpenCL's up to NUMPY_PIXELS, else that many evenly strided among them;
+    # `per` = OpenCL's pairs per numpy pair (1 unless a subset), which the ratio scales by
+    sub = np.unique(np.linspace(0, len(valid) - 1, min(len(valid), NUMPY_PIXELS)).round().astype(np.intp))
+    hs = {k: v[sub] for k, v in hv.items()}
+    per = len(valid) / len(sub)
+    kd, ks, alpha = pipe.materials_of(hs)
     np_out = {}
 
     def numpy_run():
         t0 = time.perf_counter()
-        np_out["v"] = numpy_shade(pipe.records, hv["x"], hv["n"], hv["v"], kd, ks, alpha,
+        np_out["v"] = numpy_shade(pipe.records, hs["x"], hs["n"], hs["v"], kd, ks, alpha,
                                   clamped_emission=bool(pipe.defines["DIFFUSE_EMISSION"]))
         return {"numpy": time.perf_counter() - t0}
 
@@ -1575,10 +1592,10 @@ def _run(P, pipe, say, t_start, quick):
     ocl_run, ocl_reps = _filling(pipe.shade_runner(gbv, name="opencl"), 0.5, 32)
     nt = interleave({"opencl": ocl_run, "numpy": numpy_run}, P["numpy_runs"], warmup=0)
     cl_d, cl_s = pipe.shade_outputs(gbv)
-    numpy_cmp = compare_shading(np_out["v"], (cl_d, cl_s))
-    numpy_res = {"pixels": int(len(valid)), "vsgls": K, "numpy_ms": _med(nt["numpy"]) * 1e3,
-                 "opencl_ms": _med(nt["opencl"]) * 1e3, "opencl_launches_per_run": ocl_reps, "erf": _erf_funcs()[2],
-                 **numpy_cmp}
+    numpy_cmp = compare_shading(np_out["v"], (cl_d[sub], cl_s[sub]))
+    numpy_res = {"pixels": int(len(valid)), "numpy_pixels": int(len(sub)), "vsgls": K,
+                 "numpy_ms": _med(nt["numpy"]) * 1e3, "opencl_ms": _med(nt["opencl"]) * 1e3,
+                 "opencl_launches_per_run": ocl_reps, "erf": _erf_funcs()[2], **numpy_cmp}
 
     say("scaling: shading time against pixels and against VSGL count")
     sizes = sorted({max(rt.vw, int(round(fr * pipe.gb["npix"]))) for fr in P["scaling"]})
@@ -1605,7 +1622,7 @@ def _run(P, pipe, say, t_start, quick):
     ratios = {
         "shading_vs_fma_probe": stages["sg_shading"]["gflops"] / stages["fma_probe"]["gflops"],
         "vsgl_vs_vpl_cost": (t["sg_shading"] / K) / (t["vpl_gather"] / vpl_eq.count),
-        "opencl_vs_numpy": numpy_res["numpy_ms"] / numpy_res["opencl_ms"],
+        "opencl_vs_numpy": numpy_res["numpy_ms"] * per / numpy_res["opencl_ms"],   # per pair
         "mip_vs_copy_bandwidth": stages["mip_reduce"]["gb_per_s"] / stages["copy"]["gb_per_s"],
         "embree_pipeline_vs_bare": embree["pipeline_rays_per_s"] / embree["bare_rays_per_s"],
     }
@@ -1617,7 +1634,7 @@ def _run(P, pipe, say, t_start, quick):
         "shading_vs_fma_probe": [flops_per_pixel * npad / ts / max(top[j]["flop"] / times[f"fma_probe{j}"][i] for j in range(len(top)))
                                  for i, ts in enumerate(times["sg_shading"])],
         "vsgl_vs_vpl_cost": [(ts / K) / (tv / vpl_eq.count) for ts, tv in zip(times["sg_shading"], times["vpl_gather"])],
-        "opencl_vs_numpy": [tn / to for tn, to in zip(nt["numpy"], nt["opencl"])],
+        "opencl_vs_numpy": [tn * per / to for tn, to in zip(nt["numpy"], nt["opencl"])],
         "mip_vs_copy_bandwidth": [(mip_bytes / tm) / (copy_bytes / tc) for tm, tc in zip(times["mip_reduce"], times["copy"])],
         "embree_pipeline_vs_bare": [tb / tp for tp, tb in zip(embree["per_run_s"]["pipeline"], embree["per_run_s"]["bare"])],
     }
@@ -1734,7 +1751,10 @@ def table(res: dict) -> str:
           f"- against VSGLs (x = {', '.join(str(int(x)) for x in sc['vsgls']['x'])}): "
           f"t = {sc['vsgls']['intercept']:.3g} + {sc['vsgls']['slope']:.3g} x, R^2 = {sc['vsgls']['r2']:.4f}", "",
           "## numpy float32 vs OpenCL (same inputs)", "",
-          f"{nres['pixels']} pixels x {nres['vsgls']} VSGLs: numpy {nres['numpy_ms']:.1f} ms (erf from {nres['erf']}), "
+          (f"{nres['pixels']} pixels x {nres['vsgls']} VSGLs: numpy {nres['numpy_ms']:.1f} ms"
+           if nres.get("numpy_pixels", nres["pixels"]) == nres["pixels"] else
+           f"{nres['pixels']} pixels x {nres['vsgls']} VSGLs: numpy {nres['numpy_ms']:.1f} ms on {nres['numpy_pixels']} "
+           f"of them (evenly strided; the ratio compares time per pixel-VSGL pair)") + f" (erf from {nres['erf']}), "
           f"OpenCL {nres['opencl_ms']:.2f} ms (mean of {nres.get('opencl_launches_per_run', 1)} launches per run); "
           f"max relative difference diffuse {nres['max_rel_diff_diffuse']:.2e}, "
           f"glossy {nres['max_rel_diff_glossy']:.2e}.", "",
