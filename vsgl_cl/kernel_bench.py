@@ -1264,8 +1264,9 @@ class _RayLog:
 
 def embree_bench(pipe: Pipeline, runs: int) -> dict:
     """Rays/s of the pipeline's ray casting (G-buffer, shadow rays, RSM: raycast.py, wall clock,
-    its own threads) and of bare embreex `run()` on the same rays, split into the same chunks
-    on the same number of threads, and on one thread in one call per batch."""
+    its own threads: each stage's spans of raycast._CHUNK rays, Embree and numpy, on
+    raycast.THREADS) and of bare embreex `run()` on the same rays, each stage's in the same
+    chunks on the same threads, and on one thread in one call per recorded call."""
     from . import raycast
 
     tr, sc = pipe.tracer, pipe.scene
@@ -1273,28 +1274,36 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
               "shadow": lambda: raycast.light_visibility(sc, tr, pipe.gbuf),
               "rsm": lambda: raycast.render_rsms(sc, pipe.rsms[0].resolution, tr)}
     with _RayLog(tr) as log:
+        ends = []
         for f in stages.values():
             f()
+            ends.append(len(log.calls))
     rays = sum(len(c[1]) for c in log.calls)
-    batches = log.calls   # contiguous float32 copies of what Embree traced
+    # each stage's Embree calls (contiguous float32 copies of what Embree traced); the pipeline
+    # traces a stage's chunks on its threads (Tracer._spans), one stage after the other
+    stage_calls = [log.calls[a:b] for a, b in zip([0] + ends[:-1], ends)]
     emb = tr._embree
     pool = ThreadPoolExecutor(raycast.THREADS) if raycast.THREADS > 1 else None
     chunk = raycast._CHUNK
 
+    def call(kind, o, d, far, a, b):
+        if kind == "hit":
+            return emb.run(o[a:b], d[a:b], output=1)
+        return emb.run(o[a:b], d[a:b], dists=far[a:b], query="OCCLUDED")
+
     def bare(threads):
-        fars = [None if b[3] is None else b[3].copy() for b in batches]   # embreex overwrites dists
+        """Each stage's rays in the pipeline's chunks on `threads` threads, stage after stage; on
+        one thread, one call per recorded call."""
+        fars = [[None if c[3] is None else c[3].copy() for c in calls] for calls in stage_calls]   # embreex overwrites dists
         t0 = time.perf_counter()
-        for (kind, o, d, _), far in zip(batches, fars):
-            spans = [(a, min(a + chunk, len(o))) for a in range(0, len(o), chunk)] if threads > 1 else [(0, len(o))]
-            if kind == "hit":
-                fn = lambda s: emb.run(o[s[0]:s[1]], d[s[0]:s[1]], output=1)
+        for calls, fs in zip(stage_calls, fars):
+            if threads > 1 and pool is not None:
+                tasks = [(kind, o, d, far, a, min(a + chunk, len(o)))
+                         for (kind, o, d, _), far in zip(calls, fs) for a in range(0, len(o), chunk)]
+                list(pool.map(lambda t: call(*t), tasks))
             else:
-                fn = lambda s: emb.run(o[s[0]:s[1]], d[s[0]:s[1]], dists=far[s[0]:s[1]], query="OCCLUDED")
-            if threads > 1 and pool is not None and len(spans) > 1:
-                list(pool.map(fn, spans))
-            else:
-                for sp in spans:
-                    fn(sp)
+                for (kind, o, d, _), far in zip(calls, fs):
+                    call(kind, o, d, far, 0, len(o))
         return time.perf_counter() - t0
 
     def pipeline():

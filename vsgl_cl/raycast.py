@@ -20,7 +20,7 @@ from embreex.mesh_construction import TriangleMesh
 from .scene import DirectionalLight, PointLight, Scene, SpotLight
 
 THREADS = max(1, min(2, os.cpu_count() or 1))
-_CHUNK = 1 << 16   # rays per embreex call: bounds temporary memory, keeps both threads busy
+_CHUNK = 1 << 13   # rays per embreex call and per span of numpy work: both threads busy from 128^2 on
 
 
 @dataclass(frozen=True)
@@ -96,12 +96,19 @@ class Tracer:
     def epsilon(self) -> float:
         return 1e-4 * self.diameter + 4e-6 * self.magnitude
 
-    def _map(self, fn, n):
+    def _spans(self, fn, n):
+        """fn(a, b) over [0, n) in spans of _CHUNK, on the pool's threads when there are several
+        (Embree and numpy's array loops release the GIL); a caller's per-ray work split this way
+        gives the results of one span to the bit."""
         spans = [(a, min(a + _CHUNK, n)) for a in range(0, n, _CHUNK)]
-        self._count(n)
-        if self._pool is None or len(spans) == 1:
+        if self._pool is None or len(spans) <= 1:
             return [fn(a, b) for a, b in spans]
         return list(self._pool.map(lambda s: fn(*s), spans))
+
+    def _map(self, fn, n):
+        """_spans over n rays, counted."""
+        self._count(n)
+        return self._spans(fn, n)
 
     def _count(self, n):
         with self._count_lock:
@@ -229,16 +236,37 @@ class Tracer:
         origin). float32 planes from two gathers of per-triangle planes (_table32): the planes the
         outputs are made in (so the outputs, views of them, keep nothing else alive) and the edges
         and normal differences they are interpolated with, updated in place: the 64 x 64
-        cornell_glossy G-buffer's numpy time fell from ~0.65 to ~0.3 ms (Embree itself: ~0.45 ms)."""
+        cornell_glossy G-buffer's numpy time fell from ~0.65 to ~0.3 ms (Embree itself: ~0.45 ms).
+
+        A batch of more than _CHUNK rays is traced and taken apart chunk by chunk on the pool's
+        threads (Embree and numpy's array loops release the GIL), each chunk's results copied into
+        the batch's planes: every operation is per ray, so they are the one-chunk results to the bit."""
         d32 = self._dirs32(dirs)
-        t, prim, u, v = self._hits32(self._relative32(origins), d32)
+        o32 = self._relative32(origins)
+        d = _planes(d32)
+        n = len(d32)
+        if self._pool is None or n <= _CHUNK:
+            return self._surface32_span(o32, d32, d)
+        hit, mat, c = np.empty(n, bool), np.empty(n, np.int32), np.empty(n, np.float32)
+        pos, ns, ng = (np.empty((3, n), np.float32) for _ in range(3))
+
+        def run(a, b):
+            hit[a:b], pos[:, a:b], ns[:, a:b], ng[:, a:b], mat[a:b], c[a:b], _ = \
+                self._surface32_span(o32[a:b], d32[a:b], d[:, a:b])
+
+        self._spans(run, n)   # not _map: each span's _hits32 counts its rays
+        return hit, pos, ns, ng, mat, c, d
+
+    def _surface32_span(self, o32, d32, d):
+        """_surface32 of at most _CHUNK rays (frame-relative float32 origins and directions, and the
+        directions as (3, n) planes `d`), in the calling thread."""
+        t, prim, u, v = self._hits32(o32, d32)
         hit = prim >= 0
         kind, keep, tmp = self._table32()
         # intp indices and mode="wrap" (prim -1 takes the last triangle): np.take's default int32
         # conversion and bounds checks cost ~2x the gather itself (~0.1 ms a 64 x 64 call).
         p = prim.astype(np.intp)
         g, e = np.take(keep, p, axis=1, mode="wrap"), np.take(tmp, p, axis=1, mode="wrap")
-        d = _planes(d32)
         if kind == "smooth":
             pn = g[0:6]      # v0 | n0 + u (e1 | n1 - n0) + v (e2 | n2 - n0)
             pn += np.multiply(u, e[0:6], out=e[0:6])   # in place: no (6, n) temporaries
@@ -514,33 +542,49 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
 
     float32 (3, n) planes from Tracer._surface32 throughout; the RSM's (N, N, 3) fields are views
     of them (_as_rows). At 128 x 128 texels ~0.6 ms of numpy (Embree: ~1.7 ms); float64 rows,
-    where/astype per field, took ~2.5x as long."""
+    where/astype per field, took ~2.5x as long. Traced and taken apart in spans on the tracer's
+    threads (Tracer._spans), like the G-buffer."""
     n = int(round(math.sqrt(len(d))))
     hit, pos, ns, ng, mat, cos, d32 = tracer._surface32(o, d)
     m = tracer._material_arrays(scene)   # material -1 takes its zero row
     if projection == "orthographic":
         start = _planes(tracer._relative32(o))   # (3, n) ray origins
-        foot = measure / np.maximum(cos, 1e-6)
     else:
         start = (np.asarray(origin, np.float64) - tracer.origin).astype(np.float32)[:, None]   # the light
-        rel = pos - start
-        foot = measure * _dot(rel, rel) / np.maximum(cos, 1e-6)
-    to_light = np.negative(d32)   # a full (3, n) array, also for a broadcast direction
-    weight = np.array(weight, np.float64)
-    if not hit.all():   # empty texels: finite, at the ray origin, normal toward the light (§2.1), no flux
-        miss = ~hit   # masked copies in place: np.where(hit, ...) or index assignment cost 3-6x more
-        np.copyto(pos, start, where=miss)
-        np.copyto(ns, to_light, where=miss)
-        np.copyto(weight, 0.0, where=miss)
-        np.copyto(foot, 0.0, where=miss)
-    phi = np.multiply.outer(np.asarray(color, np.float64), weight).astype(np.float32)
-    mi = mat.astype(np.intp)   # -1 takes the zero row (see Tracer._surface32 for intp / wrap)
-    texels = lambda a: np.take(a, mi, axis=-1, mode="wrap")   # (3, n) planes or (n,) per texel
+    color = np.asarray(color, np.float64)
+    nt = n * n
+    to_light, phi, fd, fs = (np.empty((3, nt), np.float32) for _ in range(4))
+    rough, foot32 = np.empty(nt, np.float32), np.empty(nt, np.float32)
+
+    def span(a, b):   # texels [a, b), on the tracer's threads (per texel: the same bits in any split)
+        ps, nss, cs = pos[:, a:b], ns[:, a:b], cos[a:b]
+        st = start[:, a:b] if projection == "orthographic" else start
+        if projection == "orthographic":
+            foot = measure[a:b] / np.maximum(cs, 1e-6)
+        else:
+            rel = ps - st
+            foot = measure[a:b] * _dot(rel, rel) / np.maximum(cs, 1e-6)
+        tl = np.negative(d32[:, a:b], out=to_light[:, a:b])   # full planes, also for a broadcast direction
+        wt = np.array(weight[a:b], np.float64)
+        if not hit[a:b].all():   # empty texels: finite, at the ray origin, normal toward the light (§2.1), no flux
+            miss = ~hit[a:b]   # masked copies in place: np.where(hit, ...) or index assignment cost 3-6x more
+            np.copyto(ps, st, where=miss)
+            np.copyto(nss, tl, where=miss)
+            np.copyto(wt, 0.0, where=miss)
+            np.copyto(foot, 0.0, where=miss)
+        ph = phi[:, a:b]
+        ph[...] = np.multiply.outer(color, wt)   # float64 products, rounded to float32 once
+        mi = mat[a:b].astype(np.intp)   # -1 takes the zero row (see Tracer._surface32 for intp / wrap)
+        texels = lambda t: np.take(t, mi, axis=-1, mode="wrap")   # (3, m) planes or (m,) per texel
+        np.multiply(ph, texels(m["diffuse"]), out=fd[:, a:b])
+        np.multiply(ph, texels(m["specular"]), out=fs[:, a:b])
+        rough[a:b], foot32[a:b] = texels(m["roughness"]), foot
+
+    tracer._spans(span, nt)
     rows = lambda a: _as_rows(a, n, n)
     return RSM(light=light, face=face, projection=projection, position=rows(pos), normal=rows(ns),
-               to_light=rows(to_light), flux=rows(phi), flux_diffuse=rows(phi * texels(m["diffuse"])),
-               flux_specular=rows(phi * texels(m["specular"])), roughness=texels(m["roughness"]).reshape(n, n),
-               material=mat.reshape(n, n), footprint=foot.astype(np.float32).reshape(n, n),
+               to_light=rows(to_light), flux=rows(phi), flux_diffuse=rows(fd), flux_specular=rows(fs),
+               roughness=rough.reshape(n, n), material=mat.reshape(n, n), footprint=foot32.reshape(n, n),
                moment_origin=np.asarray(origin, np.float64) - tracer.origin, frame_origin=tracer.origin.copy())
 
 
@@ -567,16 +611,18 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
     same = np.array_equal(fo, tracer.origin)
     eps = np.float32(tracer.epsilon)
     out = np.zeros((len(scene.lights), h * w), np.float32)
-    for i, light in enumerate(scene.lights):
+
+    def span(i, light, a, b):   # pixels [a, b) of the valid ones: the rays, traced, stored
+        pa, na = p[:, a:b], ng[:, a:b]
         if isinstance(light, DirectionalLight):
             wl = -np.asarray(light.direction, np.float32)
-            o = p + (eps * _side(wl @ ng < 0)) * ng
-            wl, far = np.broadcast_to(wl, (p.shape[1], 3)), np.float32(1e30)
+            o = pa + (eps * _side(wl @ na < 0)) * na
+            wl, far = np.broadcast_to(wl, (b - a, 3)), np.float32(1e30)
         else:
             lp = (np.asarray(light.position, np.float64) - fo).astype(np.float32)[:, None]
-            wl = lp - p
+            wl = lp - pa
             wl /= np.maximum(np.sqrt(_dot(wl, wl)), np.float32(1e-30))
-            o = p + (eps * _side(_dot(ng, wl) < 0)) * ng
+            o = pa + (eps * _side(_dot(na, wl) < 0)) * na
             t = lp - o
             far = np.maximum(np.sqrt(_dot(t, t)) - eps, np.float32(0))
             wl = wl.T
@@ -585,9 +631,12 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
         else:      # visible() takes world rays (and subtracts tracer.origin)
             vis = tracer.visible(np.ascontiguousarray(o.T, np.float64) + fo, wl, np.broadcast_to(far, o.shape[1:]))
         if every:
-            out[i] = vis
+            out[i, a:b] = vis
         else:
-            out[i, rows] = vis
+            out[i, rows[a:b]] = vis
+
+    for i, light in enumerate(scene.lights):   # each light's spans on the tracer's threads
+        tracer._spans(lambda a, b: span(i, light, a, b), p.shape[1])
     return out.reshape(len(scene.lights), h, w)
 
 
