@@ -109,12 +109,19 @@ def test_gbuffer_and_rsm_fields_are_views_of_planes():
         t.close()
 
 
+@pytest.mark.parametrize("light", sorted(LIGHTS))
 @pytest.mark.parametrize("chunk", [raycast._CHUNK, 257])
-def test_one_chunk_and_many_chunks_agree(monkeypatch, chunk):
-    s = vsgl_cl.load_scene(glossy_room(LIGHTS["spot"], res=48))
+def test_one_chunk_and_many_chunks_agree(monkeypatch, chunk, light):
+    """Batches split into spans on the tracer's threads (Embree and the per-ray numpy work:
+    Tracer._spans) give the one-span G-buffer, shadow rays and RSMs bit for bit."""
+    import dataclasses
+
+    s = vsgl_cl.load_scene(glossy_room(LIGHTS[light], res=48))
     t = raycast.Tracer(s)
     try:
+        monkeypatch.setattr(raycast, "_CHUNK", 1 << 30)   # one span each
         base = raycast.render_gbuffer(s, t), raycast.light_visibility(s, t, raycast.render_gbuffer(s, t))
+        base_rsms = raycast.render_rsms(s, 32, t)
         monkeypatch.setattr(raycast, "_CHUNK", chunk)
         gb = raycast.render_gbuffer(s, t)
         for f in ("position", "normal", "geo_normal", "material", "view_dir"):
@@ -122,6 +129,15 @@ def test_one_chunk_and_many_chunks_agree(monkeypatch, chunk):
             assert a.dtype == getattr(base[0], f).dtype
             np.testing.assert_array_equal(a, getattr(base[0], f))
         np.testing.assert_array_equal(raycast.light_visibility(s, t, gb), base[1])
+        rsms = raycast.render_rsms(s, 32, t)
+        assert len(rsms) == len(base_rsms) == (6 if light == "point" else 1)
+        for r, q in zip(rsms, base_rsms):
+            for f, v in dataclasses.asdict(q).items():
+                if isinstance(v, np.ndarray):
+                    w = getattr(r, f)
+                    assert w.dtype == v.dtype and w.shape == v.shape, f
+                    bits = lambda x: np.ascontiguousarray(x).view(np.uint8)   # -0 and NaN bits too
+                    assert np.array_equal(bits(w), bits(v)), f
     finally:
         t.close()
 

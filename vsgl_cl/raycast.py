@@ -225,7 +225,7 @@ class Tracer:
             c = self._materials = (scene.materials, m)
         return c[1]
 
-    def _surface32(self, origins, dirs):
+    def _surface32(self, origins, dirs, post=None):
         """surface() in float32 coordinates relative to self.origin, for the G-buffer and RSMs, whose
         outputs are float32 anyway -> (hit (n,) bool; position, shading normal, geometric normal as
         (3, n) float32 planes; material (n,) int32, -1 for a miss; |geometric normal . dir| (n,);
@@ -240,22 +240,30 @@ class Tracer:
 
         A batch of more than _CHUNK rays is traced and taken apart chunk by chunk on the pool's
         threads (Embree and numpy's array loops release the GIL), each chunk's results copied into
-        the batch's planes: every operation is per ray, so they are the one-chunk results to the bit."""
+        the batch's planes: every operation is per ray, so they are the one-chunk results to the bit.
+        `post(a, b, result)`, if given, runs in the same thread right after rays [a, b) of the
+        result tuple are in place (a caller's per-ray work, while they are in cache)."""
         d32 = self._dirs32(dirs)
         o32 = self._relative32(origins)
         d = _planes(d32)
         n = len(d32)
         if self._pool is None or n <= _CHUNK:
-            return self._surface32_span(o32, d32, d)
+            res = self._surface32_span(o32, d32, d)
+            if post is not None:
+                post(0, n, res)
+            return res
         hit, mat, c = np.empty(n, bool), np.empty(n, np.int32), np.empty(n, np.float32)
         pos, ns, ng = (np.empty((3, n), np.float32) for _ in range(3))
+        res = (hit, pos, ns, ng, mat, c, d)
 
         def run(a, b):
             hit[a:b], pos[:, a:b], ns[:, a:b], ng[:, a:b], mat[a:b], c[a:b], _ = \
                 self._surface32_span(o32[a:b], d32[a:b], d[:, a:b])
+            if post is not None:
+                post(a, b, res)
 
         self._spans(run, n)   # not _map: each span's _hits32 counts its rays
-        return hit, pos, ns, ng, mat, c, d
+        return res
 
     def _surface32_span(self, o32, d32, d):
         """_surface32 of at most _CHUNK rays (frame-relative float32 origins and directions, and the
@@ -425,13 +433,19 @@ def _camera_rows32(*key):
 
 def render_gbuffer(scene: Scene, tracer: Tracer) -> GBuffer:
     d = _camera_rows32(*_camera_key(scene.camera))
-    hit, pos, ns, ng, mat, _, d32 = tracer._surface32(np.broadcast_to(scene.camera.position, d.shape), d)
+    view = np.empty((3, len(d)), np.float32)
+
+    def post(a, b, res):   # in _surface32's spans: misses zeroed, the view direction
+        hit, pos, ns, ng, _, _, d32 = res
+        if not hit[a:b].all():   # on the planes, in place: a boolean mask of the (h, w, 3) rows cost ~10x more
+            miss = ~hit[a:b]
+            for x in (pos, ns, ng):
+                np.copyto(x[:, a:b], 0.0, where=miss)
+        np.negative(d32[:, a:b], out=view[:, a:b])
+
+    _, pos, ns, ng, mat, _, _ = tracer._surface32(np.broadcast_to(scene.camera.position, d.shape), d, post=post)
     h, w = scene.camera.height, scene.camera.width
-    if not hit.all():   # on the planes, in place: a boolean mask of the (h, w, 3) rows cost ~10x more
-        miss = ~hit
-        for a in (pos, ns, ng):
-            np.copyto(a, 0.0, where=miss)
-    pos, ns, ng, view = (_as_rows(a, h, w) for a in (pos, ns, ng, np.negative(d32)))
+    pos, ns, ng, view = (_as_rows(a, h, w) for a in (pos, ns, ng, view))
     return GBuffer(pos, ns, ng, mat.reshape(h, w), view, tracer.origin.copy())
 
 
@@ -542,10 +556,9 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
 
     float32 (3, n) planes from Tracer._surface32 throughout; the RSM's (N, N, 3) fields are views
     of them (_as_rows). At 128 x 128 texels ~0.6 ms of numpy (Embree: ~1.7 ms); float64 rows,
-    where/astype per field, took ~2.5x as long. Traced and taken apart in spans on the tracer's
-    threads (Tracer._spans), like the G-buffer."""
+    where/astype per field, took ~2.5x as long. The per-texel work runs in _surface32's spans, on
+    the tracer's threads, like the G-buffer's."""
     n = int(round(math.sqrt(len(d))))
-    hit, pos, ns, ng, mat, cos, d32 = tracer._surface32(o, d)
     m = tracer._material_arrays(scene)   # material -1 takes its zero row
     if projection == "orthographic":
         start = _planes(tracer._relative32(o))   # (3, n) ray origins
@@ -556,7 +569,8 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
     to_light, phi, fd, fs = (np.empty((3, nt), np.float32) for _ in range(4))
     rough, foot32 = np.empty(nt, np.float32), np.empty(nt, np.float32)
 
-    def span(a, b):   # texels [a, b), on the tracer's threads (per texel: the same bits in any split)
+    def span(a, b, res):   # texels [a, b), in _surface32's spans (per texel: the same bits in any split)
+        hit, pos, ns, _, mat, cos, d32 = res
         ps, nss, cs = pos[:, a:b], ns[:, a:b], cos[a:b]
         st = start[:, a:b] if projection == "orthographic" else start
         if projection == "orthographic":
@@ -580,7 +594,7 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
         np.multiply(ph, texels(m["specular"]), out=fs[:, a:b])
         rough[a:b], foot32[a:b] = texels(m["roughness"]), foot
 
-    tracer._spans(span, nt)
+    _, pos, ns, _, mat, _, _ = tracer._surface32(o, d, post=span)
     rows = lambda a: _as_rows(a, n, n)
     return RSM(light=light, face=face, projection=projection, position=rows(pos), normal=rows(ns),
                to_light=rows(to_light), flux=rows(phi), flux_diffuse=rows(fd), flux_specular=rows(fs),
