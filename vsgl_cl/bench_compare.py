@@ -64,15 +64,6 @@ def load(path: str) -> dict:
     return res
 
 
-def check_output_path(path: str):
-    """ValueError naming -o unless `path` can be written (its folder exists, it is no folder)."""
-    d = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(d):
-        raise ValueError(f"-o: folder {d!r} does not exist")
-    if os.path.isdir(path):
-        raise ValueError(f"-o: {path!r} is a folder")
-
-
 def implementation(res: dict) -> str:
     """The OpenCL implementation a result ran on: 'PoCL 3.1', or the platform and driver version."""
     env, d = res["environment"], res["device"]

@@ -197,10 +197,10 @@ def _bench(a) -> int:
         os.environ["PYOPENCL_CTX"] = a.device
     if a.bench == "compare":   # no device: reads JSON files only
         from . import bench_compare
-        from .io import atomic_path
+        from .io import atomic_path, check_writable
 
         if a.output:
-            bench_compare.check_output_path(a.output)   # before reading anything
+            check_writable(a.output, "-o")   # before reading anything
         md = bench_compare.compare_table([bench_compare.load(f) for f in a.files], a.files)
         print(md, end="")
         if a.output:

@@ -12,6 +12,16 @@ import numpy as np
 AOV_NAMES = ("direct", "indirect", "indirect_diffuse", "indirect_glossy")
 
 
+def check_writable(path: str, field: str):
+    """ValueError naming `field` (the option that gave `path`) unless `path` can be written: its
+    folder exists and it is no folder. For checks before long work, so it fails first."""
+    d = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(d):
+        raise ValueError(f"{field}: folder {d!r} does not exist")
+    if os.path.isdir(path):
+        raise ValueError(f"{field}: {path!r} is a folder")
+
+
 @contextlib.contextmanager
 def atomic_path(path: str):
     """Yield a temporary path beside `path`; on success rename it over `path`, else delete it."""

@@ -1830,12 +1830,10 @@ def table(res: dict) -> str:
 
 
 def check_json_path(path: str):
-    """ValueError naming --json unless `path` can be written (its folder exists, it is no folder)."""
-    d = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(d):
-        raise ValueError(f"--json: folder {d!r} does not exist")
-    if os.path.isdir(path):
-        raise ValueError(f"--json: {path!r} is a folder")
+    """ValueError naming --json unless `path` can be written (io.check_writable)."""
+    from .io import check_writable
+
+    check_writable(path, "--json")
 
 
 def write_json(path: str, res: dict):
