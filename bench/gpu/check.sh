@@ -68,14 +68,25 @@ stamp "render cornell_glossy on the GPU"
 python3 -m vsgl_cl.cli render scenes/cornell_glossy.json --method vsgl --device $dev -o "$out/cornell_glossy_gpu.exr" \
   2>&1 | tail -4 | tee -a "$out/env.txt"
 
-left=$(( 540 - ($(date +%s) - t0) ))
-stamp "pytest on the GPU (${left} s left)"
+stamp "pytest on the GPU ($(( 540 - ($(date +%s) - t0) )) s left)"
 tmo=""; python3 -c "import pytest_timeout" 2>/dev/null && tmo="--timeout 120"
-if [ "$left" -gt 30 ]; then
-  timeout "$left" python3 -m pytest -p no:cacheprovider -rfE -o console_output_style=classic $tmo \
-    ${TESTS:-tests} > "$out/pytest_gpu.txt" 2>&1
-  stamp "pytest rc=$?"
-else
-  stamp "pytest skipped: no time left"
-fi
+# the device-facing files first, so that a suite cut short by the time left has run them; then
+# the rest (TESTS, the dry run's: those files alone)
+first="tests/test_device.py tests/test_pipeline.py tests/test_sgmath.py tests/test_vsgl.py tests/test_vpl.py
+  tests/test_direct.py tests/test_pyramid.py tests/test_brdf.py tests/stability"
+rest="tests $(for f in $first; do printf -- '--ignore=%s ' "$f"; done)"
+[ -n "${TESTS:-}" ] && { first=$TESTS; rest=""; }
+: > "$out/pytest_gpu.txt"
+for part in first rest; do
+  files=${!part}
+  left=$(( 540 - ($(date +%s) - t0) ))
+  [ -z "$files" ] && continue
+  if [ "$left" -gt 30 ]; then
+    timeout "$left" python3 -m pytest -p no:cacheprovider -rfE -o console_output_style=classic $tmo \
+      $files >> "$out/pytest_gpu.txt" 2>&1
+    stamp "pytest rc=$? ($part: ${left} s were left)"
+  else
+    stamp "pytest ($part) skipped: no time left"
+  fi
+done
 tail -15 "$out/pytest_gpu.txt" 2>/dev/null
