@@ -91,12 +91,7 @@ def test_devices_and_choice(monkeypatch):
     spec = rows[0][0]
     monkeypatch.delenv("PYOPENCL_CTX", raising=False)
     default = device.choose_device()
-    real_cpu = []
-    for p in cl.get_platforms():
-        try:
-            real_cpu += [d for d in p.get_devices() if d.type & cl.device_type.CPU and not device.is_simulator(d)]
-        except cl.Error:   # a platform without devices
-            pass
+    real_cpu = [d for *_, d in device.platform_devices() if d.type & cl.device_type.CPU and not device.is_simulator(d)]
     if real_cpu:   # the default is a CPU device when one exists
         assert default.type & cl.device_type.CPU and not device.is_simulator(default)
         assert device.choose_device("cpu").type & cl.device_type.CPU

@@ -14,15 +14,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _has_cpu_device() -> bool:
     import pyopencl as cl
 
-    from vsgl_cl.device import is_simulator
+    from vsgl_cl.device import is_simulator, platform_devices
 
-    for p in cl.get_platforms():
-        try:
-            if any(d.type & cl.device_type.CPU and not is_simulator(d) for d in p.get_devices()):
-                return True
-        except cl.Error:   # a platform without devices
-            continue
-    return False
+    return any(d.type & cl.device_type.CPU and not is_simulator(d) for *_, d in platform_devices())
 
 
 # The dry run is the CPU stand-in for the GPU run; on the GPU machine itself (no PoCL there) the

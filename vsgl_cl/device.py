@@ -52,17 +52,21 @@ def _platforms():
             f"(CPU) or your GPU vendor's OpenCL driver ({e})") from None
 
 
-def devices() -> list[tuple[str, str, str, str]]:
-    """All OpenCL devices as (spec, platform, name, version); spec is "platform:device"."""
+def platform_devices() -> list[tuple]:
+    """Every OpenCL device as (platform index, device index, platform, device); a platform whose
+    device query fails (one with no devices) is left out."""
     out = []
     for pi, p in enumerate(_platforms()):
         try:
-            devs = p.get_devices()
+            out += [(pi, di, p, d) for di, d in enumerate(p.get_devices())]
         except cl.Error:
             continue
-        for di, d in enumerate(devs):
-            out.append((f"{pi}:{di}", p.name.strip(), d.name.strip(), p.version.strip()))
     return out
+
+
+def devices() -> list[tuple[str, str, str, str]]:
+    """All OpenCL devices as (spec, platform, name, version); spec is "platform:device"."""
+    return [(f"{pi}:{di}", p.name.strip(), d.name.strip(), p.version.strip()) for pi, di, p, d in platform_devices()]
 
 
 def optional_icds() -> list[tuple[str, str, dict]]:
@@ -123,13 +127,7 @@ def _score(platform, device) -> tuple:
 def choose_device(spec: str | None = None):
     """Pick a device: `spec` ("P", "P:D", "cpu", "gpu" or a name substring), else PYOPENCL_CTX,
     else the fastest CPU device. Raises DeviceError with the list of devices if nothing matches."""
-    plats = _platforms()
-    pairs = []
-    for pi, p in enumerate(plats):
-        try:
-            pairs += [(pi, di, p, d) for di, d in enumerate(p.get_devices())]
-        except cl.Error:
-            continue
+    pairs = platform_devices()
     if not pairs:
         raise DeviceError("no OpenCL device found: install pocl-binary-distribution or a GPU driver")
     if spec is None:
