@@ -572,10 +572,11 @@ def _trace_rsm(scene, tracer, light, face, projection, o, d, color, weight, meas
     def span(a, b, res):   # texels [a, b), in _surface32's spans (per texel: the same bits in any split)
         hit, pos, ns, _, mat, cos, d32 = res
         ps, nss, cs = pos[:, a:b], ns[:, a:b], cos[a:b]
-        st = start[:, a:b] if projection == "orthographic" else start
         if projection == "orthographic":
+            st = start[:, a:b]
             foot = measure[a:b] / np.maximum(cs, 1e-6)
         else:
+            st = start
             rel = ps - st
             foot = measure[a:b] * _dot(rel, rel) / np.maximum(cs, 1e-6)
         tl = np.negative(d32[:, a:b], out=to_light[:, a:b])   # full planes, also for a broadcast direction
