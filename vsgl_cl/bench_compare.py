@@ -20,6 +20,11 @@ STAGE_FIELDS = {"sg_shading": ("pairs_per_s", "gflops"), "vpl_gather": ("pairs_p
                 "direct": ("pairs_per_s",), "copy": ("gb_per_s",), "fma_probe": ("gflops",)}
 
 
+def _number(v) -> bool:
+    """A JSON number (bool is an int to Python, not a number here)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def load(path: str) -> dict:
     """One `bench kernels --json` result; ValueError naming the file and the first missing field."""
     try:
@@ -52,14 +57,14 @@ def load(path: str) -> dict:
             raise ValueError(f"{path}: no field 'embree.{k}'")
         numbers.append((f"embree.{k}", res["embree"][k]))
     for name, v in numbers:
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
+        if not _number(v):
             raise ValueError(f"{path}: field {name!r} is not a number ({v!r})")
     rr = res.get("ratio_range", {})
-    if not isinstance(rr, dict) or not all(isinstance(v, list) and len(v) == 2 and all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) for v in rr.values()):
+    if not isinstance(rr, dict) or not all(isinstance(v, list) and len(v) == 2 and all(map(_number, v))
+                                           for v in rr.values()):
         raise ValueError(f"{path}: field 'ratio_range' is not an object of [low, high] pairs")
     peak = res["peak"].get("gflops")
-    if peak is not None and (isinstance(peak, bool) or not isinstance(peak, (int, float))):
+    if peak is not None and not _number(peak):
         raise ValueError(f"{path}: field 'peak.gflops' is not a number ({peak!r})")
     return res
 
