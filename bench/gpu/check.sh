@@ -13,6 +13,7 @@ out=${OUT:-$PWD/gpu_out}
 mkdir -p "$out"
 t0=$(date +%s)
 stamp() { echo "[$(( $(date +%s) - t0 )) s] $*" | tee -a "$out/env.txt"; }
+left() { echo $(( 540 - ($(date +%s) - t0) )); }   # seconds left of the 9 minutes this script takes
 
 # DRY_RUN=1 (here, to test this script): the installed packages, the default CPU device, --quick
 dry=${DRY_RUN:-0}
@@ -52,7 +53,7 @@ rc=$?
 stamp "bench rc=$rc"
 tail -3 "$out/bench_stderr.txt"
 # the JSON is written at the end: a full run past its limit leaves none, so a quick one follows
-if [ "$rc" = 124 ] && [ $(( 540 - ($(date +%s) - t0) )) -gt 120 ]; then
+if [ "$rc" = 124 ] && [ "$(left)" -gt 120 ]; then
   stamp "bench kernels --quick --pixels $px (the full run timed out)"
   timeout 110 python3 -m vsgl_cl.cli bench kernels --quick --pixels $px --device $dev --json "$out/kernels_gpu.json" \
     > "$out/kernels_gpu.md" 2>> "$out/bench_stderr.txt"
@@ -68,7 +69,7 @@ stamp "render cornell_glossy on the GPU"
 python3 -m vsgl_cl.cli render scenes/cornell_glossy.json --method vsgl --device $dev -o "$out/cornell_glossy_gpu.exr" \
   2>&1 | tail -4 | tee -a "$out/env.txt"
 
-stamp "pytest on the GPU ($(( 540 - ($(date +%s) - t0) )) s left)"
+stamp "pytest on the GPU ($(left) s left)"
 tmo=""; python3 -c "import pytest_timeout" 2>/dev/null && tmo="--timeout 120"
 # the device-facing files first, so that a suite cut short by the time left has run them; then
 # the rest (TESTS, the dry run's: those files alone)
@@ -79,12 +80,12 @@ rest="tests $(for f in $first; do printf -- '--ignore=%s ' "$f"; done)"
 : > "$out/pytest_gpu.txt"
 for part in first rest; do
   files=${!part}
-  left=$(( 540 - ($(date +%s) - t0) ))
   [ -z "$files" ] && continue
-  if [ "$left" -gt 30 ]; then
-    timeout "$left" python3 -m pytest -p no:cacheprovider -rfE -o console_output_style=classic $tmo \
+  s=$(left)
+  if [ "$s" -gt 30 ]; then
+    timeout "$s" python3 -m pytest -p no:cacheprovider -rfE -o console_output_style=classic $tmo \
       $files >> "$out/pytest_gpu.txt" 2>&1
-    stamp "pytest rc=$? ($part: ${left} s were left)"
+    stamp "pytest rc=$? ($part: $s s were left)"
   else
     stamp "pytest ($part) skipped: no time left"
   fi
