@@ -166,3 +166,51 @@ def test_ray_log_records_the_rays_embree_traces():
         assert "_hits32" not in vars(t) and "_occluded32" not in vars(t)
     finally:
         t.close()
+
+
+def test_share_runs_each_item_once_in_order_and_nests():
+    """Tracer._share: every item once, results in item order, from this thread and the pool's;
+    an item's error reaches the caller; a _share inside a pool thread's item (the pool busy)
+    finishes, since the caller works its own items rather than waiting for queued helpers."""
+    import threading
+
+    s = vsgl_cl.load_scene(_spheres())
+    t = raycast.Tracer(s)
+    try:
+        seen, lock = [], threading.Lock()
+
+        def f(x):
+            with lock:
+                seen.append((x, threading.get_ident()))
+            return x * x
+
+        items = list(range(37))
+        assert t._share(f, items) == [x * x for x in items]
+        assert sorted(x for x, _ in seen) == items
+        if raycast.THREADS > 1:   # two threads at once: a waiting caller would break the barrier
+            both = threading.Barrier(2, timeout=10)
+            firsts = set()
+
+            def meet(x):
+                if threading.get_ident() not in firsts:
+                    firsts.add(threading.get_ident())
+                    both.wait()
+                return x
+
+            assert t._share(meet, items) == items
+            assert threading.get_ident() in firsts and len(firsts) == 2
+
+        def nested(x):   # every pool thread inside a _share of its own
+            return sum(t._share(lambda y: x + y, list(range(5))))
+
+        assert t._share(nested, list(range(6))) == [5 * x + 10 for x in range(6)]
+
+        def bad(x):
+            if x == 3:
+                raise ValueError("item 3")
+            return x
+
+        with pytest.raises(ValueError, match="item 3"):
+            t._share(bad, list(range(8)))
+    finally:
+        t.close()

@@ -47,7 +47,6 @@ import re
 import statistics
 import time
 from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -1282,9 +1281,7 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
     # each stage's Embree calls (contiguous float32 copies of what Embree traced); the pipeline
     # traces a stage's chunks on its threads (Tracer._spans), one stage after the other
     stage_calls = [log.calls[a:b] for a, b in zip([0] + ends[:-1], ends)]
-    emb = tr._embree
-    pool = ThreadPoolExecutor(raycast.THREADS) if raycast.THREADS > 1 else None
-    chunk = raycast._CHUNK
+    emb, chunk = tr._embree, raycast._CHUNK
 
     def call(kind, o, d, far, a, b):
         if kind == "hit":
@@ -1292,15 +1289,15 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
         return emb.run(o[a:b], d[a:b], dists=far[a:b], query="OCCLUDED")
 
     def bare(threads):
-        """Each stage's rays in the pipeline's chunks on `threads` threads, stage after stage; on
-        one thread, one call per recorded call."""
+        """Each stage's recorded calls, stage after stage: on `threads` threads in the pipeline's
+        chunks, shared out as the pipeline shares its spans (Tracer._share); on one thread, one
+        call per recorded call."""
         fars = [[None if c[3] is None else c[3].copy() for c in calls] for calls in stage_calls]   # embreex overwrites dists
         t0 = time.perf_counter()
         for calls, fs in zip(stage_calls, fars):
-            if threads > 1 and pool is not None:
-                tasks = [(kind, o, d, far, a, min(a + chunk, len(o)))
-                         for (kind, o, d, _), far in zip(calls, fs) for a in range(0, len(o), chunk)]
-                list(pool.map(lambda t: call(*t), tasks))
+            if threads > 1:
+                tr._share(lambda t: call(*t), [(kind, o, d, far, a, min(a + chunk, len(o)))
+                                               for (kind, o, d, _), far in zip(calls, fs) for a in range(0, len(o), chunk)])
             else:
                 for (kind, o, d, _), far in zip(calls, fs):
                     call(kind, o, d, far, 0, len(o))
@@ -1312,13 +1309,9 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
             f()
         return time.perf_counter() - t0
 
-    try:
-        times = interleave({"pipeline": lambda: {"pipeline": pipeline()},
-                            "bare": lambda: {"bare": bare(raycast.THREADS)},
-                            "bare_1": lambda: {"bare_1thread": bare(1)}}, runs)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    times = interleave({"pipeline": lambda: {"pipeline": pipeline()},
+                        "bare": lambda: {"bare": bare(raycast.THREADS)},
+                        "bare_1": lambda: {"bare_1thread": bare(1)}}, runs)
     per = {}
     for name, f in stages.items():
         n0 = tr.rays_traced
