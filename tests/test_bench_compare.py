@@ -61,6 +61,19 @@ def test_rows_are_well_formed_markdown(committed):
     assert "ALL \\| CPU" in md
 
 
+def test_one_thread_rows_are_shown_where_a_file_has_them(committed):
+    """The one-thread Embree rates: a file from before Tracer(threads=) has no pipeline one, and
+    reads n/a there rather than being refused."""
+    older = copy.deepcopy(committed[0])
+    older["embree"].pop("pipeline_1thread_rays_per_s", None)
+    newer = copy.deepcopy(committed[1])
+    newer["embree"]["pipeline_1thread_rays_per_s"] = 5.0e6
+    md = bc.compare_table([older, newer])
+    assert _cells(md, "Embree in the pipeline, 1 thread") == ["n/a", bc._si(5.0e6, "rays/s")]
+    assert _cells(md, "bare embreex, 1 thread") == [bc._si(r["embree"]["bare_1thread_rays_per_s"], "rays/s")
+                                                    for r in (older, newer)]
+
+
 def test_inputs_that_differ_are_flagged(committed):
     assert "in every column" in bc.compare_table(committed)
     # another image size (a GPU run at --pixels 1024): throughputs per pair still compare
@@ -86,6 +99,7 @@ def test_inputs_that_differ_are_flagged(committed):
     (lambda r: r.update(ratio_range={"opencl_vs_numpy": [1]}), "ratio_range"),
     (lambda r: r["peak"].update(gflops="fast"), "peak.gflops"),
     (lambda r: r.update(pixels="many"), "'pixels'"),
+    (lambda r: r["embree"].update(pipeline_1thread_rays_per_s="slow"), "embree.pipeline_1thread_rays_per_s"),
 ])
 def test_incomplete_results_are_refused_naming_the_field(tmp_path, committed, edit, field):
     r = copy.deepcopy(committed[0])

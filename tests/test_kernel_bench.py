@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from vsgl_cl import VSGLSet, cli, kernel_bench as kb, sgmath
+from vsgl_cl import VSGLSet, cli, kernel_bench as kb, raycast, sgmath
 
 # ------------------------------------------------------------------------------ op counting
 # Hand counts from cl_kernels/common.h and sg.h (flops = + - * / unary minus, ?:, built-in calls;
@@ -201,7 +201,7 @@ def test_quick_harness_structure(quick_run):
 
 
 def test_quick_harness_consistency(quick_run):
-    _, res, _ = quick_run
+    _, res, stdout = quick_run
     st, fl = res["stages"], res["flops"]
     # the flop count per pair is the source count for the pipeline's build
     assert fl["per_pair"] == kb.flops(kb.shading_op_counts({**res["defines"], "VW": res["environment"]["vector_width"]})["per_pair"])
@@ -249,7 +249,12 @@ def test_quick_harness_consistency(quick_run):
     for k, v in meth.items():
         assert (v["max_rel_diff"] == 0.0) == v["pipeline"] and v["nonfinite_pixels"] == 0, k
         assert v["vs_vpl_gather"] == pytest.approx(v["ms"] / res["whatif"]["vpl_gather"]["ms"]), k
-    assert res["embree"]["rays"] > 0 and res["embree"]["bare_rays_per_s"] > 0
+    em = res["embree"]
+    assert em["rays"] > 0 and em["bare_rays_per_s"] > 0 and em["threads"] == raycast.THREADS
+    # the one-thread pipeline (its own Tracer, threads=1) and the host work it shows over bare embreex
+    assert em["pipeline_1thread_rays_per_s"] > 0 and em["bare_1thread_rays_per_s"] > 0
+    host = (1 / em["pipeline_1thread_rays_per_s"] - 1 / em["bare_1thread_rays_per_s"]) * 1e9
+    assert f"| host work outside Embree, 1 thread | | {host:.0f} ns a ray (" in stdout
 
 
 def test_compare_reads_a_fresh_run(quick_run, tmp_path):

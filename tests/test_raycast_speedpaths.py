@@ -214,3 +214,25 @@ def test_share_runs_each_item_once_in_order_and_nests():
             t._share(bad, list(range(8)))
     finally:
         t.close()
+
+
+def test_one_thread_tracer_gives_the_same_bits():
+    """Tracer(threads=1) traces on the calling thread (no pool) and gives the default tracer's
+    G-buffer, shadow rays and RSMs bit for bit; a bad thread count is refused, naming the field."""
+    s = vsgl_cl.load_scene(glossy_room(LIGHTS["spot"], res=96))   # 9216 rays: two spans
+    t, t1 = raycast.Tracer(s), raycast.Tracer(s, threads=1)
+    try:
+        assert t1.threads == 1 and t1._pool is None and t.threads == raycast.THREADS
+        g, g1 = raycast.render_gbuffer(s, t), raycast.render_gbuffer(s, t1)
+        for f in ("position", "normal", "geo_normal", "material", "view_dir"):
+            np.testing.assert_array_equal(getattr(g1, f), getattr(g, f))
+        np.testing.assert_array_equal(raycast.light_visibility(s, t1, g1), raycast.light_visibility(s, t, g))
+        for r, r1 in zip(raycast.render_rsms(s, 96, t), raycast.render_rsms(s, 96, t1)):
+            np.testing.assert_array_equal(r1.flux, r.flux)
+            np.testing.assert_array_equal(r1.position, r.position)
+    finally:
+        t.close()
+        t1.close()
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="threads"):
+            raycast.Tracer(s, threads=bad)

@@ -20,6 +20,10 @@ STAGE_FIELDS = {"sg_shading": ("pairs_per_s", "gflops"), "vpl_gather": ("pairs_p
                 "direct": ("pairs_per_s",), "copy": ("gb_per_s",), "fma_probe": ("gflops",)}
 
 
+# one-thread Embree rates: bare since the first table, the pipeline's since Tracer(threads=)
+OPTIONAL_EMBREE = ("pipeline_1thread_rays_per_s", "bare_1thread_rays_per_s")
+
+
 def _number(v) -> bool:
     """A JSON number (bool is an int to Python, not a number here)."""
     return isinstance(v, (int, float)) and not isinstance(v, bool)
@@ -56,6 +60,7 @@ def load(path: str) -> dict:
         if k not in res["embree"]:
             raise ValueError(f"{path}: no field 'embree.{k}'")
         numbers.append((f"embree.{k}", res["embree"][k]))
+    numbers += [(f"embree.{k}", res["embree"][k]) for k in OPTIONAL_EMBREE if k in res["embree"]]
     for name, v in numbers:
         if not _number(v):
             raise ValueError(f"{path}: field {name!r} is not a number ({v!r})")
@@ -144,6 +149,8 @@ def compare_table(results: list[dict], names: list[str] | None = None) -> str:
              None),
             ("Embree in the pipeline", lambda r: _si(r["embree"]["pipeline_rays_per_s"], "rays/s"), None),
             ("bare embreex", lambda r: _si(r["embree"]["bare_rays_per_s"], "rays/s"), None)]
+    rows += [(f"{label}, 1 thread", (lambda k: lambda r: _si(r["embree"][k], "rays/s") if k in r["embree"] else "n/a")(k), None)
+             for label, k in zip(("Embree in the pipeline", "bare embreex"), OPTIONAL_EMBREE)]
     for label, cell, value in rows:
         L.append(row(label, [cell(r) for r in results]))
         if value is not None and len(results) > 1 and work:

@@ -1263,15 +1263,17 @@ class _RayLog:
 
 def embree_bench(pipe: Pipeline, runs: int) -> dict:
     """Rays/s of the pipeline's ray casting (G-buffer, shadow rays, RSM: raycast.py, wall clock,
-    its own threads: each stage's spans of raycast._CHUNK rays, Embree and numpy, on
-    raycast.THREADS) and of bare embreex `run()` on the same rays, each stage's in the same
-    chunks on the same threads, and on one thread in one call per recorded call."""
+    its own threads: each stage's spans of raycast._CHUNK rays, Embree and numpy, on the tracer's
+    threads; and on a one-thread Tracer) and of bare embreex `run()` on the same rays, each
+    stage's in the same chunks on the same threads, and on one thread in one call per recorded
+    call."""
     from . import raycast
 
     tr, sc = pipe.tracer, pipe.scene
-    stages = {"gbuffer": lambda: raycast.render_gbuffer(sc, tr),
-              "shadow": lambda: raycast.light_visibility(sc, tr, pipe.gbuf),
-              "rsm": lambda: raycast.render_rsms(sc, pipe.rsms[0].resolution, tr)}
+    stages_of = lambda t: {"gbuffer": lambda: raycast.render_gbuffer(sc, t),
+                           "shadow": lambda: raycast.light_visibility(sc, t, pipe.gbuf),
+                           "rsm": lambda: raycast.render_rsms(sc, pipe.rsms[0].resolution, t)}
+    stages = stages_of(tr)
     with _RayLog(tr) as log:
         ends = []
         for f in stages.values():
@@ -1303,22 +1305,31 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
                     call(kind, o, d, far, 0, len(o))
         return time.perf_counter() - t0
 
-    def pipeline():
+    def pipeline(fs):
         t0 = time.perf_counter()
-        for f in stages.values():
+        for f in fs.values():
             f()
         return time.perf_counter() - t0
 
-    times = interleave({"pipeline": lambda: {"pipeline": pipeline()},
-                        "bare": lambda: {"bare": bare(raycast.THREADS)},
-                        "bare_1": lambda: {"bare_1thread": bare(1)}}, runs)
+    # the same stages on a one-thread Tracer of the same scene: against bare embreex on one
+    # thread, what the host work costs before any thread is added
+    tr1 = raycast.Tracer(sc, threads=1)
+    try:
+        one = stages_of(tr1)
+        times = interleave({"pipeline": lambda: {"pipeline": pipeline(stages)},
+                            "pipeline_1": lambda: {"pipeline_1thread": pipeline(one)},
+                            "bare": lambda: {"bare": bare(tr.threads)},
+                            "bare_1": lambda: {"bare_1thread": bare(1)}}, runs)
+    finally:
+        tr1.close()
     per = {}
     for name, f in stages.items():
         n0 = tr.rays_traced
         t0 = time.perf_counter()
         f()
         per[name] = {"rays": tr.rays_traced - n0, "seconds": time.perf_counter() - t0}
-    return {"rays": rays, "threads": raycast.THREADS, "pipeline_rays_per_s": rays / _med(times["pipeline"]),
+    return {"rays": rays, "threads": tr.threads, "pipeline_rays_per_s": rays / _med(times["pipeline"]),
+            "pipeline_1thread_rays_per_s": rays / _med(times["pipeline_1thread"]),
             "bare_rays_per_s": rays / _med(times["bare"]), "bare_1thread_rays_per_s": rays / _med(times["bare_1thread"]),
             "per_run_s": {"pipeline": times["pipeline"], "bare": times["bare"]},
             "stages": {k: {"rays": v["rays"], "rays_per_s": v["rays"] / max(v["seconds"], 1e-9)} for k, v in per.items()}}
@@ -1699,7 +1710,8 @@ def _si(x, unit=""):
 def table(res: dict) -> str:
     """The human-readable report (Markdown)."""
     env, d, st, r = res["environment"], res["device"], res["stages"], res["ratios"]
-    pk = res["peak"]
+    pk, em = res["peak"], res["embree"]
+    host_ns = (1 / em["pipeline_1thread_rays_per_s"] - 1 / em["bare_1thread_rays_per_s"]) * 1e9
     L = [f"# vsgl-cl bench kernels{' (--quick)' if res['quick'] else ''}", "",
          f"Device: {d['name']} ({d['type']}, {d['compute_units']} compute units, {d['max_clock_mhz']} MHz)",
          f"Platform: {d['platform_version']} | driver {d['driver_version']}",
@@ -1740,9 +1752,12 @@ def table(res: dict) -> str:
           f"| copy kernel ({_si(st['copy']['bytes'], 'B')}, VW {st['copy']['vw']}, local {st['copy']['local_size']}) | "
           f"{st['copy']['ms']:.3f} | "
           f"{st['copy']['gb_per_s']:.2f} GB/s |",
-          f"| Embree in the pipeline | | {_si(res['embree']['pipeline_rays_per_s'], 'rays/s')} |",
-          f"| bare embreex, {res['embree']['threads']} threads (1 thread) | | "
-          f"{_si(res['embree']['bare_rays_per_s'], 'rays/s')} ({_si(res['embree']['bare_1thread_rays_per_s'], 'rays/s')}) |"]
+          f"| Embree in the pipeline, {em['threads']} threads (1 thread) | | {_si(em['pipeline_rays_per_s'], 'rays/s')} "
+          f"({_si(em['pipeline_1thread_rays_per_s'], 'rays/s')}) |",
+          f"| bare embreex, {em['threads']} threads (1 thread) | | "
+          f"{_si(em['bare_rays_per_s'], 'rays/s')} ({_si(em['bare_1thread_rays_per_s'], 'rays/s')}) |",
+          f"| host work outside Embree, 1 thread | | {host_ns:.0f} ns a ray "
+          f"({host_ns * em['pipeline_1thread_rays_per_s'] * 1e-9:.0%} of the pipeline's time) |"]
     for k, v in res["embree"]["stages"].items():
         L.append(f"| Embree {k} ({v['rays']} rays) | | {_si(v['rays_per_s'], 'rays/s')} |")
     sc = res["scaling"]

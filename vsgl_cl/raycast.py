@@ -69,9 +69,14 @@ class RSM:
 
 
 class Tracer:
-    """One Embree scene for the whole scene; build it once, trace many times."""
+    """One Embree scene for the whole scene; build it once, trace many times. `threads`: how many
+    threads trace a batch and take it apart (default THREADS); 1 traces on the calling thread."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, threads: int | None = None):
+        threads = THREADS if threads is None else threads
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads: a whole number >= 1, got {threads!r}")
+        self.threads = threads
         self.scene = scene
         self.triangles = scene.triangles   # float64 world space
         lo, hi = scene.bounds
@@ -82,7 +87,7 @@ class Tracer:
         TriangleMesh(self._embree, np.ascontiguousarray(scene.triangles - self.origin, np.float32))
         self.diameter = float(np.linalg.norm(hi - lo))
         self.magnitude = 0.5 * self.diameter
-        self._pool = ThreadPoolExecutor(THREADS) if THREADS > 1 else None
+        self._pool = ThreadPoolExecutor(threads) if threads > 1 else None
         self.rays_traced = 0
         self._count_lock = threading.Lock()   # the Renderer traces RSMs on a second thread
         self._tiled = np.empty(0)   # self.origin repeated, for _relative32
@@ -102,7 +107,7 @@ class Tracer:
         return self._share(lambda s: fn(*s), [(a, min(a + _CHUNK, n)) for a in range(0, n, _CHUNK)])
 
     def _share(self, fn, items):
-        """[fn(x) for x in items], items taken in turn by this thread and THREADS - 1 of the pool's
+        """[fn(x) for x in items], items taken in turn by this thread and threads - 1 of the pool's
         (Embree and numpy's array loops release the GIL). This thread works too rather than wait:
         at 2 spans a stage that saves a thread handoff, 2-5% of a 128^2 stage, 7-10% at 256^2."""
         if self._pool is None or len(items) <= 1:
@@ -114,7 +119,7 @@ class Tracer:
             for k in todo:
                 out[k] = fn(items[k])
 
-        helpers = [self._pool.submit(work) for _ in range(min(THREADS, len(items)) - 1)]
+        helpers = [self._pool.submit(work) for _ in range(min(self.threads, len(items)) - 1)]
         try:
             work()
         finally:
