@@ -151,9 +151,13 @@ INLINE float4 mip4(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3, int r3,
 
 /* Levels l+1 .. l+depth from level l (n_in texels per side); off0..off4: the first texel of
    levels l .. l+4 within a face (those past l+depth unused). One work-item per texel (x, y) of
-   face f at level l+depth: global id = (f * m + y) * m + x with m = 1 << lm. */
-__kernel void mip_reduce(int n_in, int depth, int lm, int face_stride, int off0, int off1, int off2, int off3,
-                         int off4, __global float4 *pyramid) {
+   face f at level l+depth: global id = (f * m + y) * m + x with m = 1 << lm.
+   vec_type_hint(float4): the work-item's own float4 sums are its vector work. Without it Intel's
+   CPU runtime vectorised 16 work-items together, every strided float4 read a gather, and ran the
+   reduction 1.7x slower (0.32 against 0.19 ms at 128^2); PoCL and Oclgrind ignore the hint. */
+__kernel __attribute__((vec_type_hint(float4)))
+void mip_reduce(int n_in, int depth, int lm, int face_stride, int off0, int off1, int off2, int off3, int off4,
+                __global float4 *pyramid) {
     int g = get_global_id(0), m = 1 << lm;
     int x = g & (m - 1), y = (g >> lm) & (m - 1), f = g >> (2 * lm);
     __global float4 *face = pyramid + S * f * face_stride;

@@ -59,6 +59,7 @@ remark: <unknown>:0:0: loop not vectorized: loop control flow is not understood 
 remark: <unknown>:0:0: Kernel was 16-way vectorized3 gathers9 scatters
 Kernel "direct_light" was not vectorized
 Kernel "mip_reduce" was successfully vectorized (16)
+warning: kernel "mip_reduce": Kernel can't be vectorized due to unsupported vec type hint
 Done.
 Reload Program Binary Object."""
     wrapped = """Built kernel retrieved from cache. Original from-source build had warnings:

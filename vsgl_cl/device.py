@@ -388,11 +388,14 @@ class Runtime:
 
 
 # What drivers log on every successful build, which says nothing about the source: Intel's CPU
-# runtime reports its stages, its options and its vectoriser's remarks (or, from pyopencl's binary
-# cache, that it reloaded the binary); and the lines pyopencl wraps a log in.
+# runtime reports its stages, its options and its vectoriser's remarks (among them, as a
+# "warning", that a kernel with a vec_type_hint is not vectorised across work-items, which is what
+# rsm_mip.cl's hint asks for), or, from pyopencl's binary cache, that it reloaded the binary; and
+# the lines pyopencl wraps a log in.
 _PROGRESS = re.compile(r"(Compilation|Linking|Device build) (started|done)|Done\.|Reload Program Binary Object\."
                        r"|Options used by backend compiler:.*"
                        r"|remark: .*|Kernel \"?\w+\"? was (not |successfully )?vectorized.*"
+                       r"|warning: kernel \"\w+\": Kernel can't be vectorized due to unsupported vec type hint"
                        r"|Build on <pyopencl\.Device .*> succeeded, but said:|=+"
                        r"|(From-source |From-binary |From-IL )?[Bb]uild succeeded, but resulted in non-empty logs:"
                        r"|Built kernel retrieved from cache\. Original from-source build had warnings:")
