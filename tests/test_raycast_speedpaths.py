@@ -169,13 +169,13 @@ def test_ray_log_records_the_rays_embree_traces():
 
 
 def test_share_runs_each_item_once_in_order_and_nests():
-    """Tracer._share: every item once, results in item order, from this thread and the pool's;
-    an item's error reaches the caller; a _share inside a pool thread's item (the pool busy)
-    finishes, since the caller works its own items rather than waiting for queued helpers."""
+    """Tracer._share: every item once, results in item order, on the pool's threads; a _share
+    inside every pool thread at once (the pool saturated) runs its items in that thread and
+    finishes, where waiting on the pool would wait forever."""
     import threading
 
     s = vsgl_cl.load_scene(_spheres())
-    t = raycast.Tracer(s)
+    t = raycast.Tracer(s, threads=2)
     try:
         seen, lock = [], threading.Lock()
 
@@ -187,31 +187,53 @@ def test_share_runs_each_item_once_in_order_and_nests():
         items = list(range(37))
         assert t._share(f, items) == [x * x for x in items]
         assert sorted(x for x, _ in seen) == items
-        if raycast.THREADS > 1:   # two threads at once: a waiting caller would break the barrier
-            both = threading.Barrier(2, timeout=10)
-            firsts = set()
+        assert threading.get_ident() not in {tid for _, tid in seen}   # the caller waits
+        inner = lambda x: sum(t._share(lambda y: x + y, list(range(5))))
+        both = threading.Barrier(t.threads, timeout=10)   # every pool thread inside its own _share
 
-            def meet(x):
-                if threading.get_ident() not in firsts:
-                    firsts.add(threading.get_ident())
-                    both.wait()
+        def outer(x):
+            both.wait()
+            return inner(x)
+
+        got = []
+        th = threading.Thread(target=lambda: got.append(t._share(outer, list(range(t.threads)))), daemon=True)
+        th.start()
+        th.join(timeout=30)
+        assert got == [[5 * x + 10 for x in range(t.threads)]]
+    finally:
+        t.close()
+
+
+def test_share_error_waits_for_running_items_and_starts_no_more():
+    """An item's error reaches the caller only once no item still runs, and no item starts after
+    it (the queued ones are cancelled)."""
+    import threading
+    import time
+
+    s = vsgl_cl.load_scene(_spheres())
+    t = raycast.Tracer(s, threads=4)
+    try:
+        lock, running, done = threading.Lock(), [0], []
+
+        def f(x):
+            with lock:
+                running[0] += 1
+            try:
+                if x == 6:
+                    raise ValueError(f"item {x}")
+                time.sleep(0.005)
+                done.append(x)
                 return x
+            finally:
+                with lock:
+                    running[0] -= 1
 
-            assert t._share(meet, items) == items
-            assert threading.get_ident() in firsts and len(firsts) == 2
-
-        def nested(x):   # every pool thread inside a _share of its own
-            return sum(t._share(lambda y: x + y, list(range(5))))
-
-        assert t._share(nested, list(range(6))) == [5 * x + 10 for x in range(6)]
-
-        def bad(x):
-            if x == 3:
-                raise ValueError("item 3")
-            return x
-
-        with pytest.raises(ValueError, match="item 3"):
-            t._share(bad, list(range(8)))
+        with pytest.raises(ValueError, match="item 6"):
+            t._share(f, list(range(400)))
+        assert running[0] == 0   # nobody still inside an item
+        n = len(done)
+        time.sleep(0.05)
+        assert len(done) == n < 100   # the rest was never started
     finally:
         t.close()
 

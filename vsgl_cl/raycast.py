@@ -1,8 +1,8 @@
 """Embree ray casting (embreex): camera G-buffer, reflective shadow maps, shadow rays.
 
 All arrays are float32 at the boundary. Images are (H, W, ...) with row 0 at the top; RSMs are
-(N, N, ...) with row 0 at the top of the light's image plane. Rays are traced on two threads
-(embreex releases the GIL; PLATFORM_NOTES.md).
+(N, N, ...) with row 0 at the top of the light's image plane. Rays are traced on the Tracer's
+threads, two by default (embreex releases the GIL; PLATFORM_NOTES.md).
 """
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import functools
 import math
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +21,7 @@ from .scene import DirectionalLight, PointLight, Scene, SpotLight
 
 THREADS = max(1, min(2, os.cpu_count() or 1))
 _CHUNK = 1 << 13   # rays per embreex call and per span of numpy work: both threads busy from 128^2 on
+_POOL_THREAD = threading.local()   # .busy: this thread runs an item of Tracer._share
 
 
 @dataclass(frozen=True)
@@ -102,31 +103,35 @@ class Tracer:
         return 1e-4 * self.diameter + 4e-6 * self.magnitude
 
     def _spans(self, fn, n):
-        """fn(a, b) over [0, n) in spans of _CHUNK, shared out over the pool's threads and this one
-        (_share); a caller's per-ray work split this way gives the results of one span to the bit."""
+        """fn(a, b) over [0, n) in spans of _CHUNK on the pool's threads (_share); a caller's per-ray
+        work split this way gives the results of one span to the bit."""
         return self._share(lambda s: fn(*s), [(a, min(a + _CHUNK, n)) for a in range(0, n, _CHUNK)])
 
     def _share(self, fn, items):
-        """[fn(x) for x in items], items taken in turn by this thread and threads - 1 of the pool's
-        (Embree and numpy's array loops release the GIL). This thread works too rather than wait:
-        at 2 spans a stage that saves a thread handoff, 2-5% of a 128^2 stage, 7-10% at 256^2."""
-        if self._pool is None or len(items) <= 1:
+        """[fn(x) for x in items] on the pool's threads (Embree and numpy's array loops release the
+        GIL) while this thread waits; from inside a pool thread, in that thread (a nested call
+        would wait on a pool its own caller keeps busy). The caller does not work too: that saved
+        a thread handoff (2-5% of a 128^2 stage run alone) but made four threads of the Renderer's
+        two tracing threads on two cores, 5-15% slower there (measured). Every item is done or
+        cancelled before an error leaves, so no thread still writes into the caller's arrays."""
+        if self._pool is None or len(items) <= 1 or getattr(_POOL_THREAD, "busy", False):
             return [fn(x) for x in items]
-        out = [None] * len(items)
-        todo = iter(range(len(items)))   # shared: next() runs under the GIL, so each item goes once
 
-        def work():
-            for k in todo:
-                out[k] = fn(items[k])
+        def run(x):
+            _POOL_THREAD.busy = True
+            try:
+                return fn(x)
+            finally:
+                _POOL_THREAD.busy = False
 
-        helpers = [self._pool.submit(work) for _ in range(min(self.threads, len(items)) - 1)]
+        futures = [self._pool.submit(run, x) for x in items]
         try:
-            work()
-        finally:
-            for h in helpers:   # one not begun yet would find nothing left: cancelled, not waited for
-                if not h.cancel():
-                    h.result()
-        return out
+            wait(futures, return_when=FIRST_EXCEPTION)
+        finally:   # an item's error or Ctrl-C here: nothing starts after it, what runs is waited for
+            for f in futures:
+                f.cancel()
+            wait(futures)
+        return [f.result() for f in futures]
 
     def _map(self, fn, n):
         """_spans over n rays, counted."""
@@ -262,8 +267,9 @@ class Tracer:
         cornell_glossy G-buffer's numpy time fell from ~0.65 to ~0.3 ms (Embree itself: ~0.45 ms).
 
         A batch of more than _CHUNK rays is traced and taken apart chunk by chunk on the pool's
-        threads (Embree and numpy's array loops release the GIL), each chunk's results copied into
-        the batch's planes: every operation is per ray, so they are the one-chunk results to the bit.
+        threads (_spans; Embree and numpy's array loops release the GIL), each chunk's results
+        copied into the batch's planes: every operation is per ray, so they are the one-chunk
+        results to the bit.
         `post(a, b, result)`, if given, runs in the same thread right after rays [a, b) of the
         result tuple are in place (a caller's per-ray work, while they are in cache)."""
         d32 = self._dirs32(dirs)
