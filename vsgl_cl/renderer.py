@@ -35,8 +35,10 @@ class Renderer:
         self.options["flush_subnormals"] = self.runtime.flush_subnormals   # as resolved (env)
         self.tracer = raycast.Tracer(self.scene)
         # The RSMs are traced on a second thread while the G-buffer and shadow rays are (both are
-        # Embree and numpy, which release the GIL; no device work): cornell_glossy 128^2, RSM 128,
-        # 31 interleaved runs, 8.66 -> 5.85 ms for the three stages on the 2-core machine.
+        # Embree and numpy, which release the GIL; no device work), each on the tracer's pool:
+        # cornell_glossy, RSM at the image size, 40 interleaved runs on the 2-core machine, the
+        # three stages one after the other against together: 6.5 -> 6.0-6.3 ms at 128^2 (once
+        # 8.66 -> 5.85, when each stage traced on one thread), 25-27 -> 20-22 ms at 256^2.
         self._rsm_pool = ThreadPoolExecutor(1) if raycast.THREADS > 1 else None
         self.effects = analyze(self.scene, self.options["effects"])
         self._materials = self.runtime.buffer(direct.pack_materials(self.scene))
