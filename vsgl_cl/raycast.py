@@ -112,7 +112,7 @@ class Tracer:
         GIL) while this thread waits; from inside a pool thread, in that thread (a nested call
         would wait on a pool its own caller keeps busy). The caller does not work too: that saved
         a thread handoff (2-5% of a 128^2 stage run alone) but made four threads of the Renderer's
-        two tracing threads on two cores, 5-15% slower there (measured). Every item is done or
+        two tracing threads on two cores, 3-10% slower there (measured). Every item is done or
         cancelled before an error leaves, so no thread still writes into the caller's arrays."""
         if self._pool is None or len(items) <= 1 or getattr(_POOL_THREAD, "busy", False):
             return [fn(x) for x in items]
