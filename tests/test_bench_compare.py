@@ -67,9 +67,11 @@ def test_one_thread_rows_are_shown_where_a_file_has_them(committed):
     older = copy.deepcopy(committed[0])
     older["embree"].pop("pipeline_1thread_rays_per_s", None)
     newer = copy.deepcopy(committed[1])
-    newer["embree"]["pipeline_1thread_rays_per_s"] = 5.0e6
+    older["embree"].pop("host_ns_per_ray", None)
+    newer["embree"]["pipeline_1thread_rays_per_s"], newer["embree"]["host_ns_per_ray"] = 5.0e6, 61.4
     md = bc.compare_table([older, newer])
     assert _cells(md, "Embree in the pipeline, 1 thread") == ["n/a", bc._si(5.0e6, "rays/s")]
+    assert _cells(md, "host work around Embree, 1 thread") == ["n/a", "61 ns a ray"]
     assert _cells(md, "bare embreex, 1 thread") == [bc._si(r["embree"]["bare_1thread_rays_per_s"], "rays/s")
                                                     for r in (older, newer)]
 
@@ -100,6 +102,7 @@ def test_inputs_that_differ_are_flagged(committed):
     (lambda r: r["peak"].update(gflops="fast"), "peak.gflops"),
     (lambda r: r.update(pixels="many"), "'pixels'"),
     (lambda r: r["embree"].update(pipeline_1thread_rays_per_s="slow"), "embree.pipeline_1thread_rays_per_s"),
+    (lambda r: r["embree"].update(host_ns_per_ray=None), "embree.host_ns_per_ray"),
 ])
 def test_incomplete_results_are_refused_naming_the_field(tmp_path, committed, edit, field):
     r = copy.deepcopy(committed[0])

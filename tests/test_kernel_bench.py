@@ -251,10 +251,13 @@ def test_quick_harness_consistency(quick_run):
         assert v["vs_vpl_gather"] == pytest.approx(v["ms"] / res["whatif"]["vpl_gather"]["ms"]), k
     em = res["embree"]
     assert em["rays"] > 0 and em["bare_rays_per_s"] > 0 and em["threads"] == raycast.THREADS
-    # the one-thread pipeline (its own Tracer, threads=1) and the host work it shows over bare embreex
-    assert em["pipeline_1thread_rays_per_s"] > 0 and em["bare_1thread_rays_per_s"] > 0
-    host = (1 / em["pipeline_1thread_rays_per_s"] - 1 / em["bare_1thread_rays_per_s"]) * 1e9
-    assert f"| host work outside Embree, 1 thread | | {host:.0f} ns a ray (" in stdout
+    # the one-thread pipeline (its own Tracer, threads=1): its Embree calls, timed inside it, take
+    # part of its time, the host work the rest; the table prints both
+    p1, e1 = em["pipeline_1thread_rays_per_s"], em["pipeline_1thread_embree_rays_per_s"]
+    assert 0 < p1 < e1 and em["bare_1thread_rays_per_s"] > 0 and em["host_ns_per_ray"] > 0
+    assert em["host_ns_per_ray"] < 1e9 / p1   # a part of the stage time per ray
+    assert f"| its Embree calls alone, 1 thread | | {kb._si(e1, 'rays/s')} (" in stdout
+    assert f"| host work around them, 1 thread | | {em['host_ns_per_ray']:.0f} ns a ray (" in stdout
 
 
 def test_compare_reads_a_fresh_run(quick_run, tmp_path):

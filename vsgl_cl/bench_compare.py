@@ -20,8 +20,9 @@ STAGE_FIELDS = {"sg_shading": ("pairs_per_s", "gflops"), "vpl_gather": ("pairs_p
                 "direct": ("pairs_per_s",), "copy": ("gb_per_s",), "fma_probe": ("gflops",)}
 
 
-# one-thread Embree rates: bare since the first table, the pipeline's since Tracer(threads=)
-OPTIONAL_EMBREE = ("pipeline_1thread_rays_per_s", "bare_1thread_rays_per_s")
+# one-thread Embree rates: bare since the first table, the pipeline's (and the host work in it)
+# since Tracer(threads=)
+OPTIONAL_EMBREE = ("pipeline_1thread_rays_per_s", "bare_1thread_rays_per_s", "host_ns_per_ray")
 
 
 def _number(v) -> bool:
@@ -151,6 +152,8 @@ def compare_table(results: list[dict], names: list[str] | None = None) -> str:
             ("bare embreex", lambda r: _si(r["embree"]["bare_rays_per_s"], "rays/s"), None)]
     rows += [(f"{label}, 1 thread", (lambda k: lambda r: _si(r["embree"][k], "rays/s") if k in r["embree"] else "n/a")(k), None)
              for label, k in zip(("Embree in the pipeline", "bare embreex"), OPTIONAL_EMBREE)]
+    rows.append(("host work around Embree, 1 thread", lambda r: f"{r['embree']['host_ns_per_ray']:.0f} ns a ray"
+                 if "host_ns_per_ray" in r["embree"] else "n/a", None))
     for label, cell, value in rows:
         L.append(row(label, [cell(r) for r in results]))
         if value is not None and len(results) > 1 and work:

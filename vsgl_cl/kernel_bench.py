@@ -1261,6 +1261,20 @@ class _RayLog:
         del self.tracer._hits32, self.tracer._occluded32   # back to the class methods
 
 
+class _TimedEmbree:
+    """An EmbreeScene whose run() calls add their wall time to .seconds (one thread only)."""
+
+    def __init__(self, emb):
+        self.emb, self.seconds = emb, 0.0
+
+    def run(self, *args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return self.emb.run(*args, **kw)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+
 def embree_bench(pipe: Pipeline, runs: int) -> dict:
     """Rays/s of the pipeline's ray casting (G-buffer, shadow rays, RSM: raycast.py, wall clock,
     its own threads: each stage's spans of raycast._CHUNK rays, Embree and numpy, on the tracer's
@@ -1311,13 +1325,19 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
             f()
         return time.perf_counter() - t0
 
-    # the same stages on a one-thread Tracer of the same scene: against bare embreex on one
-    # thread, what the host work costs before any thread is added
+    # the same stages on a one-thread Tracer of the same scene, its Embree calls timed: on one
+    # thread the stage time is those calls plus the host work (numpy, Python) around them
     tr1 = raycast.Tracer(sc, threads=1)
+    tr1._embree = timed = _TimedEmbree(tr1._embree)
+
+    def pipeline_1():
+        timed.seconds = 0.0
+        return {"pipeline_1thread": pipeline(one), "pipeline_1thread_embree": timed.seconds}
+
     try:
         one = stages_of(tr1)
         times = interleave({"pipeline": lambda: {"pipeline": pipeline(stages)},
-                            "pipeline_1": lambda: {"pipeline_1thread": pipeline(one)},
+                            "pipeline_1": pipeline_1,
                             "bare": lambda: {"bare": bare(tr.threads)},
                             "bare_1": lambda: {"bare_1thread": bare(1)}}, runs)
     finally:
@@ -1330,6 +1350,9 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
         per[name] = {"rays": tr.rays_traced - n0, "seconds": time.perf_counter() - t0}
     return {"rays": rays, "threads": tr.threads, "pipeline_rays_per_s": rays / _med(times["pipeline"]),
             "pipeline_1thread_rays_per_s": rays / _med(times["pipeline_1thread"]),
+            "pipeline_1thread_embree_rays_per_s": rays / _med(times["pipeline_1thread_embree"]),
+            "host_ns_per_ray": _med([a - b for a, b in zip(times["pipeline_1thread"], times["pipeline_1thread_embree"])])
+                               / rays * 1e9,
             "bare_rays_per_s": rays / _med(times["bare"]), "bare_1thread_rays_per_s": rays / _med(times["bare_1thread"]),
             "per_run_s": {"pipeline": times["pipeline"], "bare": times["bare"]},
             "stages": {k: {"rays": v["rays"], "rays_per_s": v["rays"] / max(v["seconds"], 1e-9)} for k, v in per.items()}}
@@ -1711,7 +1734,6 @@ def table(res: dict) -> str:
     """The human-readable report (Markdown)."""
     env, d, st, r = res["environment"], res["device"], res["stages"], res["ratios"]
     pk, em = res["peak"], res["embree"]
-    host_ns = (1 / em["pipeline_1thread_rays_per_s"] - 1 / em["bare_1thread_rays_per_s"]) * 1e9
     L = [f"# vsgl-cl bench kernels{' (--quick)' if res['quick'] else ''}", "",
          f"Device: {d['name']} ({d['type']}, {d['compute_units']} compute units, {d['max_clock_mhz']} MHz)",
          f"Platform: {d['platform_version']} | driver {d['driver_version']}",
@@ -1754,10 +1776,12 @@ def table(res: dict) -> str:
           f"{st['copy']['gb_per_s']:.2f} GB/s |",
           f"| Embree in the pipeline, {em['threads']} threads (1 thread) | | {_si(em['pipeline_rays_per_s'], 'rays/s')} "
           f"({_si(em['pipeline_1thread_rays_per_s'], 'rays/s')}) |",
+          f"| its Embree calls alone, 1 thread | | {_si(em['pipeline_1thread_embree_rays_per_s'], 'rays/s')} "
+          f"({em['pipeline_1thread_embree_rays_per_s'] / em['bare_1thread_rays_per_s']:.2f} of bare embreex's) |",
+          f"| host work around them, 1 thread | | {em['host_ns_per_ray']:.0f} ns a ray "
+          f"({em['host_ns_per_ray'] * em['pipeline_1thread_rays_per_s'] * 1e-9:.0%} of the pipeline's time) |",
           f"| bare embreex, {em['threads']} threads (1 thread) | | "
-          f"{_si(em['bare_rays_per_s'], 'rays/s')} ({_si(em['bare_1thread_rays_per_s'], 'rays/s')}) |",
-          f"| host work outside Embree, 1 thread | | {host_ns:.0f} ns a ray "
-          f"({host_ns * em['pipeline_1thread_rays_per_s'] * 1e-9:.0%} of the pipeline's time) |"]
+          f"{_si(em['bare_rays_per_s'], 'rays/s')} ({_si(em['bare_1thread_rays_per_s'], 'rays/s')}) |"]
     for k, v in res["embree"]["stages"].items():
         L.append(f"| Embree {k} ({v['rays']} rays) | | {_si(v['rays_per_s'], 'rays/s')} |")
     sc = res["scaling"]
