@@ -255,7 +255,7 @@ def test_quick_harness_consistency(quick_run):
     # part of its time, the host work the rest; the table prints both
     p1, e1 = em["pipeline_1thread_rays_per_s"], em["pipeline_1thread_embree_rays_per_s"]
     assert 0 < p1 < e1 and em["bare_1thread_rays_per_s"] > 0 and em["host_ns_per_ray"] > 0
-    assert em["host_ns_per_ray"] < 1e9 / p1   # a part of the stage time per ray
+    assert em["host_ns_per_ray"] == pytest.approx(1e9 / p1 - 1e9 / e1)   # the rest of the stage's time
     assert f"| its Embree calls alone, 1 thread | | {kb._si(e1, 'rays/s')} (" in stdout
     assert f"| host work around them, 1 thread | | {em['host_ns_per_ray']:.0f} ns a ray (" in stdout
 

@@ -1351,8 +1351,8 @@ def embree_bench(pipe: Pipeline, runs: int) -> dict:
     return {"rays": rays, "threads": tr.threads, "pipeline_rays_per_s": rays / _med(times["pipeline"]),
             "pipeline_1thread_rays_per_s": rays / _med(times["pipeline_1thread"]),
             "pipeline_1thread_embree_rays_per_s": rays / _med(times["pipeline_1thread_embree"]),
-            "host_ns_per_ray": _med([a - b for a, b in zip(times["pipeline_1thread"], times["pipeline_1thread_embree"])])
-                               / rays * 1e9,
+            # from the medians, like the rates beside it: host + Embree calls = the stage's time
+            "host_ns_per_ray": (_med(times["pipeline_1thread"]) - _med(times["pipeline_1thread_embree"])) / rays * 1e9,
             "bare_rays_per_s": rays / _med(times["bare"]), "bare_1thread_rays_per_s": rays / _med(times["bare_1thread"]),
             "per_run_s": {"pipeline": times["pipeline"], "bare": times["bare"]},
             "stages": {k: {"rays": v["rays"], "rays_per_s": v["rays"] / max(v["seconds"], 1e-9)} for k, v in per.items()}}
