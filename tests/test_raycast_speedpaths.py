@@ -170,12 +170,13 @@ def test_ray_log_records_the_rays_embree_traces():
 
 def test_share_runs_each_item_once_in_order_and_nests():
     """Tracer._share: every item once, results in item order, on the pool's threads; a _share
-    inside every pool thread at once (the pool saturated) runs its items in that thread and
-    finishes, where waiting on the pool would wait forever."""
+    inside an item runs its items in that item's thread (waiting on the pool from inside it
+    would wait forever once every pool thread did so). A spare pool thread here keeps a
+    regression from hanging: the inner items then show up on other threads."""
     import threading
 
     s = vsgl_cl.load_scene(_spheres())
-    t = raycast.Tracer(s, threads=2)
+    t = raycast.Tracer(s, threads=3)
     try:
         seen, lock = [], threading.Lock()
 
@@ -188,25 +189,20 @@ def test_share_runs_each_item_once_in_order_and_nests():
         assert t._share(f, items) == [x * x for x in items]
         assert sorted(x for x, _ in seen) == items
         assert threading.get_ident() not in {tid for _, tid in seen}   # the caller waits
-        inner = lambda x: sum(t._share(lambda y: x + y, list(range(5))))
-        both = threading.Barrier(t.threads, timeout=10)   # every pool thread inside its own _share
 
         def outer(x):
-            both.wait()
-            return inner(x)
+            me, tids = threading.get_ident(), []
+            got = t._share(lambda y: tids.append(threading.get_ident()) or x + y, list(range(5)))
+            return sum(got), set(tids) == {me}
 
-        got = []
-        th = threading.Thread(target=lambda: got.append(t._share(outer, list(range(t.threads)))), daemon=True)
-        th.start()
-        th.join(timeout=30)
-        assert got == [[5 * x + 10 for x in range(t.threads)]]
+        assert t._share(outer, [0, 1]) == [(10, True), (15, True)]
     finally:
         t.close()
 
 
 def test_share_error_waits_for_running_items_and_starts_no_more():
-    """An item's error reaches the caller only once no item still runs, and no item starts after
-    it (the queued ones are cancelled)."""
+    """An item's error reaches the caller, itself, only once no item still runs; the items still
+    queued then are cancelled, never started."""
     import threading
     import time
 
@@ -258,3 +254,31 @@ def test_one_thread_tracer_gives_the_same_bits():
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(ValueError, match="threads"):
             raycast.Tracer(s, threads=bad)
+
+
+def test_share_raises_the_items_error_not_a_cancellation(monkeypatch):
+    """An item a worker has taken but not yet started when another item fails gets cancelled;
+    the caller still sees the failing item's error, not a CancelledError for the earlier item."""
+    import time
+    from concurrent.futures import thread as cft
+
+    start = cft._WorkItem.run
+
+    def late_start(self):   # item 5: off the queue, not begun, for 0.2 s
+        if self.args and self.args[0] == 5:
+            time.sleep(0.2)
+        return start(self)
+
+    monkeypatch.setattr(cft._WorkItem, "run", late_start)
+    s = vsgl_cl.load_scene(_spheres())
+    t = raycast.Tracer(s, threads=2)
+    try:
+        def f(x):
+            if x == 6:
+                raise ValueError("item 6")
+            return x
+
+        with pytest.raises(ValueError, match="item 6"):
+            t._share(f, list(range(10)))
+    finally:
+        t.close()

@@ -124,13 +124,19 @@ class Tracer:
             finally:
                 _POOL_THREAD.busy = False
 
-        futures = [self._pool.submit(run, x) for x in items]
+        futures = []
         try:
+            futures += (self._pool.submit(run, x) for x in items)
             wait(futures, return_when=FIRST_EXCEPTION)
-        finally:   # an item's error or Ctrl-C here: nothing starts after it, what runs is waited for
+        finally:   # an item's error or Ctrl-C: the queued items are cancelled, the running waited for
             for f in futures:
                 f.cancel()
             wait(futures)
+        # the items' own errors first: an item cancelled after the error (between its worker taking
+        # it and starting it) would otherwise raise CancelledError in its place
+        for f in futures:
+            if not f.cancelled() and f.exception() is not None:
+                raise f.exception()
         return [f.result() for f in futures]
 
     def _map(self, fn, n):
