@@ -23,7 +23,9 @@ generation (VSGLs/s), VSGL shading and the VPL gather (pixel-light pairs/s), dir
   same number of bytes; the pyramid's bytes are the least it must move (`Pipeline.mip_bytes`:
   level 0 read once, every coarser level written once).
 - ``embree_pipeline_vs_bare``: rays/s of the pipeline's ray-casting functions / bare embreex
-  rays/s on the same rays and the same number of threads.
+  rays/s on the same rays and the same number of threads. Beside it, the same stages on a
+  one-thread Tracer with their Embree calls timed inside them: those calls against bare
+  embreex on one thread, and the host work (numpy, Python) around them in ns a ray.
 
 Also: linear fits of shading time against pixels and against VSGL count (R^2), the cost of
 every built-in the hot loops call (ns per call and lane, and in FMA-equivalents), beside the
