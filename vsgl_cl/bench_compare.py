@@ -20,9 +20,12 @@ STAGE_FIELDS = {"sg_shading": ("pairs_per_s", "gflops"), "vpl_gather": ("pairs_p
                 "direct": ("pairs_per_s",), "copy": ("gb_per_s",), "fma_probe": ("gflops",)}
 
 
-# one-thread Embree rates: bare since the first table, the pipeline's (and the host work in it)
-# since Tracer(threads=)
-OPTIONAL_EMBREE = ("pipeline_1thread_rays_per_s", "bare_1thread_rays_per_s", "host_ns_per_ray")
+# Optional embree fields, one row each (n/a where a file lacks it): the one-thread rates, bare
+# since the first table, the pipeline's and the host work in it since Tracer(threads=).
+ONE_THREAD_ROWS = (("Embree in the pipeline, 1 thread", "pipeline_1thread_rays_per_s", lambda v: _si(v, "rays/s")),
+                   ("bare embreex, 1 thread", "bare_1thread_rays_per_s", lambda v: _si(v, "rays/s")),
+                   ("host work around Embree, 1 thread", "host_ns_per_ray", lambda v: f"{v:.0f} ns a ray"))
+OPTIONAL_EMBREE = tuple(k for _, k, _ in ONE_THREAD_ROWS)
 
 
 def _number(v) -> bool:
@@ -150,10 +153,8 @@ def compare_table(results: list[dict], names: list[str] | None = None) -> str:
              None),
             ("Embree in the pipeline", lambda r: _si(r["embree"]["pipeline_rays_per_s"], "rays/s"), None),
             ("bare embreex", lambda r: _si(r["embree"]["bare_rays_per_s"], "rays/s"), None)]
-    rows += [(f"{label}, 1 thread", (lambda k: lambda r: _si(r["embree"][k], "rays/s") if k in r["embree"] else "n/a")(k), None)
-             for label, k in zip(("Embree in the pipeline", "bare embreex"), OPTIONAL_EMBREE)]
-    rows.append(("host work around Embree, 1 thread", lambda r: f"{r['embree']['host_ns_per_ray']:.0f} ns a ray"
-                 if "host_ns_per_ray" in r["embree"] else "n/a", None))
+    optional = lambda k, fmt: lambda r: fmt(r["embree"][k]) if k in r["embree"] else "n/a"
+    rows += [(label, optional(k, fmt), None) for label, k, fmt in ONE_THREAD_ROWS]
     for label, cell, value in rows:
         L.append(row(label, [cell(r) for r in results]))
         if value is not None and len(results) > 1 and work:

@@ -39,7 +39,7 @@ class Renderer:
         # cornell_glossy, RSM at the image size, 40 interleaved runs on the 2-core machine, the
         # three stages one after the other against together: 6.5 -> 6.0-6.3 ms at 128^2 (once
         # 8.66 -> 5.85, when each stage traced on one thread), 25-27 -> 20-22 ms at 256^2.
-        self._rsm_pool = ThreadPoolExecutor(1) if raycast.THREADS > 1 else None
+        self._rsm_pool = ThreadPoolExecutor(1) if self.tracer.threads > 1 else None
         self.effects = analyze(self.scene, self.options["effects"])
         self._materials = self.runtime.buffer(direct.pack_materials(self.scene))
 
