@@ -133,3 +133,14 @@ def test_cli_prints_and_writes_atomically(tmp_path, capsys):
         assert cli.main(["bench", "compare", FILES[0], "-o", str(o)]) == 2
         got = capsys.readouterr()
         assert got.out == "" and got.err.startswith("error: -o: ") and len(got.err.strip().splitlines()) == 1, got
+
+
+@pytest.mark.parametrize("text, why", [("[" * 100000 + "]" * 100000, "nested too deeply"),
+                                       ('{"pixels": ' + "9" * 5000 + "}", "not JSON")])
+def test_hostile_json_is_refused_with_a_message(tmp_path, text, why):
+    """Not a RecursionError traceback (deep nesting) nor a bare ValueError (huge integer)."""
+    p = tmp_path / "x.json"
+    p.write_text(text)
+    with pytest.raises(ValueError, match=why) as e:
+        bc.load(str(p))
+    assert str(e.value).startswith(str(p))

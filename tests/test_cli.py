@@ -405,3 +405,51 @@ def test_subprocess_help_and_devices():
     # one device line marked default (not necessarily the first: PYOPENCL_CTX may pick another)
     lines = r.stdout.splitlines()
     assert sum(ln.startswith("* ") and ":" in ln[:8] for ln in lines) == 1 and len(lines) >= 2, r.stdout
+
+
+def test_failed_preview_does_not_touch_earlier_output(capsys, scene_file, good_output, monkeypatch):
+    """The PNG preview fails after the EXR is written: neither earlier file is replaced (before,
+    the new EXR had already replaced the old one)."""
+    def fail(tmp, image, white):
+        raise OSError(28, "No space left on device", tmp)
+    monkeypatch.setattr(io, "_png", fail)
+    rc, _, err = _run_inproc(capsys, ["render", scene_file, "-o", good_output[0], "--png"])
+    assert rc == 2
+    _assert_one_error_line(err, "No space left")
+    _unchanged(good_output)
+
+
+def test_preview_path_is_a_folder_fails_before_the_render(capsys, scene_file, out_dir, monkeypatch):
+    (out_dir / "x.exr").write_bytes(b"OLD")
+    (out_dir / "x.png").mkdir()
+    monkeypatch.setattr(vsgl_cl.renderer.Renderer, "render", lambda *a, **k: pytest.fail("rendered"))
+    rc, _, err = _run_inproc(capsys, ["render", scene_file, "-o", out_dir / "x.exr", "--png"])
+    assert rc == 2
+    _assert_one_error_line(err, "--png", "is a folder")
+    assert (out_dir / "x.exr").read_bytes() == b"OLD"
+    assert _listing(out_dir) == ["x.exr", "x.png"]
+
+
+@pytest.mark.parametrize("name, file", [("../escaped", "_escaped.exr"), ("/tmp/abs", "_tmp_abs.exr"),
+                                        ("sub/x y", "sub_x_y.exr"), (".hidden", "hidden.exr"),
+                                        ("café.v2", "caf_.v2.exr")])
+def test_default_output_stays_in_the_current_folder(capsys, tmp_path, minimal_scene, monkeypatch, name, file):
+    """The default output is SCENE_NAME.exr in the current folder whatever the scene's name
+    holds: no path separators, no hidden file."""
+    work = tmp_path / "work"
+    work.mkdir()
+    minimal_scene["name"] = name
+    p = _write_scene(tmp_path, minimal_scene)
+    monkeypatch.chdir(work)
+    rc, _, err = _run_inproc(capsys, ["render", p, "-q"])
+    assert rc == 0, err
+    assert _listing(work) == [file]
+    assert _listing(tmp_path) == ["s.json", "work"]
+
+
+@pytest.mark.parametrize("flag, value, needle", [("--res", "9000", "--res"), ("--spp", "99999999", "--spp")])
+def test_bench_accuracy_errors_name_the_flag(capsys, scene_file, out_dir, flag, value, needle):
+    rc, _, err = _run_inproc(capsys, ["bench", "accuracy", scene_file, flag, value, "--out", out_dir])
+    assert rc == 2
+    _assert_one_error_line(err, needle)
+    assert _listing(out_dir) == []

@@ -357,3 +357,37 @@ def test_tonemap_auto_exposure_and_bad_values():
     out = io.tonemap(bad, white=1.0)
     assert out[0, 0].tolist() == [0, 0, 0]                        # NaN, negative, inf -> black
     assert out[0, 1].tolist() == [0, _srgb8(0.5), 255]
+
+
+def test_atomic_path_long_name(tmp_path):
+    """A file name the file system takes (255 bytes) is written, though the temporary name
+    would be 14 bytes longer: its stem is shortened (by whole characters), not the output's."""
+    for name in ("a" * 251 + ".exr", "é" * 125 + ".exr"):   # 255 bytes each
+        p = tmp_path / name
+        io.write_exr(p, np.ones((2, 2, 3), np.float32), preview=tmp_path / "p.png")
+        assert io.read_exr(p)["image"].shape == (2, 2, 3)
+        assert _listing(tmp_path) == sorted([name, "p.png"])
+        p.unlink()
+
+
+def test_exr_preview_written_together(tmp_path, monkeypatch):
+    """write_exr(preview=...): the EXR and its PNG are replaced only once both are written; a
+    failing preview leaves both earlier files and no temporary file."""
+    p, q = tmp_path / "o.exr", tmp_path / "o.png"
+    io.write_exr(p, np.full((2, 2, 3), 7, np.float32), preview=q)
+    before = p.read_bytes(), q.read_bytes()
+
+    def fail(tmp, image, white):
+        raise OSError(28, "No space left on device", tmp)
+    monkeypatch.setattr(io, "_png", fail)
+    with pytest.raises(OSError, match="No space"):
+        io.write_exr(p, np.zeros((2, 2, 3), np.float32), preview=q)
+    assert (p.read_bytes(), q.read_bytes()) == before
+    assert _listing(tmp_path) == ["o.exr", "o.png"]
+    monkeypatch.undo()
+    q.unlink()
+    q.mkdir()   # a folder where the preview goes: found before either file is replaced
+    with pytest.raises(IsADirectoryError):
+        io.write_exr(p, np.zeros((2, 2, 3), np.float32), preview=q)
+    assert p.read_bytes() == before[0]
+    assert _listing(tmp_path) == ["o.exr", "o.png"]

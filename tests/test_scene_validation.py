@@ -211,6 +211,20 @@ BAD = [
     ("coordinates-overflow-float64", add_object(_box(min=[-1e300] * 3, max=[1e300] * 3)), "objects[1]:", "float32"),
     ("mesh-transform-overflow", add_object(lambda tmp: _mesh(tmp, TRI_OBJ, transform={"scale": 1e39})),
      "objects[1]:", "float32"),
+    ("coordinates-over-max", setp(("objects", 0, "origin"), [-1e19, 0, -1]), "objects[0]:", "within"),
+    ("mesh-path-nul", add_object({"type": "mesh", "path": "a\x00b.obj", "material": "white"}), "objects[1].path:"),
+    # --- the float32 range of positions and intensities (scene.COORD_MAX, INTENSITY_MAX)
+    ("camera-position-over-float32", setp(("camera", "position"), [0, 1, 1e39]), "camera.position[2]:"),
+    ("camera-look-at-over-max", setp(("camera", "look_at"), [0, 0, -1e200]), "camera.look_at[2]:"),
+    ("spot-position-over-max", setp(("lights", 0, "position"), [0, 1e19, 0]), "lights[0].position[1]:"),
+    ("spot-look-at-over-max", setp(("lights", 0, "look_at"), [0, -1e39, 0]), "lights[0].look_at[1]:"),
+    ("spot-intensity-over-max", setp(("lights", 0, "intensity"), [5, 1e31, 5]), "lights[0].intensity[1]:"),
+    ("point-position-over-max", add_light({"type": "point", "position": [1e19, 0, 0], "intensity": [1, 1, 1]}),
+     "lights[1].position[0]:"),
+    ("directional-irradiance-over-max", add_light(DIRECTIONAL | {"irradiance": [1e38, 1, 1]}),
+     "lights[1].irradiance[0]:"),
+    ("animation-path-over-max", setp(("animation",), ANIM | {"path": [[0, 2, 0], [0, 1e19, 0]]}),
+     "animation.path[1][1]:"),
     # --- render
     ("render-not-object", setp(("render",), [128]), "render:"),
     ("render-unknown-key", setp(("render",), {"foo": 1}), "render.foo:"),
@@ -256,6 +270,64 @@ def test_malformed_scene_names_json_path(minimal_scene, tmp_path, mutate, prefix
     assert len(msg) > len(prefix) + 5  # says what is wrong, not only where
     if detail is not None:
         assert re.search(detail, msg), msg
+
+
+@pytest.mark.parametrize("light", ["spot", "point", "directional"])
+def test_the_range_limits_render_finite(minimal_scene, light):
+    """A light of the largest intensity (or irradiance) the scene accepts, and for point and spot
+    lights the farthest position, render finite with direct light, VSGLs and VPLs: the limits
+    leave float32 its headroom (at 1e38 the sums overflowed: NaN and Inf left the renderer), and
+    the farthest light still gives its I / d^2 (where d^2 overflows float32, it gave 0)."""
+    from vsgl_cl.scene import COORD_MAX, INTENSITY_MAX
+
+    big = [INTENSITY_MAX] * 3
+    minimal_scene["lights"] = [{
+        "spot": {"type": "spot", "position": [0, 2, 0], "look_at": [0, 0, 0], "intensity": big, "cutoff_deg": 60},
+        "point": {"type": "point", "position": [0, COORD_MAX, 0], "intensity": big},
+        "directional": {"type": "directional", "direction": [0.3, -1, 0.2], "irradiance": big}}[light]]
+    if light == "spot":   # a second, far away, beside the bright one
+        minimal_scene["lights"].append({"type": "point", "position": [-COORD_MAX, COORD_MAX, COORD_MAX],
+                                        "intensity": big})
+    minimal_scene["render"] = {"rsm_resolution": 16, "vsgl_count": 16}
+    with vsgl_cl.Renderer(load_scene(minimal_scene)) as r:
+        for method in ("direct", "vsgl", "vpl"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", RuntimeWarning)   # no overflow on the host either
+                f = r.render(method)
+            for k, a in {"image": f.image, **f.aovs}.items():
+                assert np.all(np.isfinite(a)), (method, k)
+            if light == "point":   # from straight above, far away: E = I / d^2 on the floor, L = rho_d / pi E
+                np.testing.assert_allclose(f.aovs["direct"].max(), 0.5 / np.pi * INTENSITY_MAX / COORD_MAX ** 2,
+                                           rtol=1e-3, err_msg=method)
+            else:
+                assert f.image.max() > 1e25, method
+
+
+def test_corner_normals_of_any_magnitude_come_out_unit(minimal_scene, tmp_path):
+    """OBJ normals of 1e200, and a transform that scales an axis by 1e-300 (whose inverse
+    transpose scales normals by 1e300), give unit normals in the right direction: no overflow
+    to a zero normal."""
+    tri = "v -0.5 0.2 0\nv 0.5 0.2 0\nv 0 1 0\nvn 0 {y} {z}\nf 1//1 2//1 3//1\n"
+    minimal_scene["objects"] += [_mesh(tmp_path, tri.format(y=0, z=1e200), "big.obj"),
+                                 _mesh(tmp_path, tri.format(y=0.6, z=0.8), "tilt.obj",
+                                       transform={"scale": [1, 1, 1e-300]})]
+    s = load_scene(minimal_scene)
+    np.testing.assert_allclose(s.normals[-2:].reshape(-1, 3), np.tile([0.0, 0.0, 1.0], (6, 1)), atol=1e-7)
+
+
+def test_with_resolution_and_animated_check_their_arguments(minimal_scene):
+    s = load_scene(minimal_scene)
+    for w, h, path in ((0, 16, r"resolution\[0\]"), (16, 9000, r"resolution\[1\]"), (16.5, 16, r"resolution\[0\]"),
+                       (True, 16, r"resolution\[0\]")):
+        with pytest.raises(SceneError, match=path):
+            s.with_resolution(w, h)
+    assert s.with_resolution(np.int64(8), 4.0).camera.width == 8
+    minimal_scene["animation"] = ANIM
+    a = load_scene(minimal_scene)
+    for frame in (1.5, True, "1"):
+        with pytest.raises(ValueError, match="frame: must be an integer"):
+            a.animated(frame)
+    np.testing.assert_allclose(a.animated(np.int32(3)).lights[0].position, [1, 2, 0])
 
 
 def test_bad_ids_are_unique_and_many():
@@ -319,6 +391,13 @@ def test_non_utf8_file(tmp_path):
     p = tmp_path / "latin.json"
     p.write_bytes(b'{"name": "caf\xe9"}')
     with pytest.raises(SceneError, match="invalid JSON"):
+        load_scene(p)
+
+
+def test_deeply_nested_json_file(tmp_path):
+    p = tmp_path / "deep.json"
+    p.write_text('{"format": 1, "camera": ' + "[" * 100000 + "]" * 100000 + "}")
+    with pytest.raises(SceneError, match="nested too deeply"):
         load_scene(p)
 
 

@@ -44,6 +44,10 @@ def load(path: str) -> dict:
         raise ValueError(f"{path}: cannot read it ({e.strerror or e})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"{path}: not JSON ({e})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: not JSON (nested too deeply)") from None
+    except ValueError as e:   # an integer literal past Python's digit limit
+        raise ValueError(f"{path}: not JSON ({e})") from None
     if not isinstance(res, dict):
         raise ValueError(f"{path}: not a `vsgl-cl bench kernels --json` result (a JSON object)")
     for k in REQUIRED:

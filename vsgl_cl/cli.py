@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 
 from .scene import (DIFFUSE_EMISSIONS, DIFFUSE_METHODS, GLOSSY_METHODS, REFERENCE_STRATEGIES, SAMPLING_MODES,
@@ -48,6 +49,14 @@ def _positive(v):
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {v!r}") from None
     if n < 1:
         raise argparse.ArgumentTypeError(f"must be a positive integer, got {v!r}")
+    return n
+
+
+def _side(v):
+    """An image side: 1..8192, as camera.resolution."""
+    n = _positive(v)
+    if n > 8192:
+        raise argparse.ArgumentTypeError(f"must be 1..8192, got {v!r}")
     return n
 
 
@@ -104,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
                                       "animation block, also flicker. Writes OUT/SCENE.md, .json and .png.")
     acc.add_argument("scene", help="scene JSON file")
     acc.add_argument("--quick", action="store_true", help="32^2 image, RSM 32, 64 spp, fewer configurations")
-    acc.add_argument("--res", type=_positive, default=None, help="image resolution (default 64, quick 32)")
+    acc.add_argument("--res", type=_side, default=None, help="image resolution (default 64, quick 32)")
     acc.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel (default 1024)")
     acc.add_argument("--frames", type=_positive, default=None, help="animation frames for flicker (default 8)")
     acc.add_argument("--out", default="bench/results", help="output folder (default bench/results)")
@@ -129,32 +138,44 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_flags(opts: dict):
+    """validate_options on options from flags, before a device is opened, naming the flag."""
+    for k, v in opts.items():
+        try:
+            validate_options({k: v}, "", error=ValueError)
+        except ValueError as e:
+            raise ValueError(f"{_FLAGS[k]}: {str(e).split(': ', 1)[-1]}") from None
+
+
+def file_stem(name: str) -> str:
+    """A scene name as a file name in the output folder: characters other than letters, digits,
+    '.', '_' and '-' become '_' and leading dots go, so a name like '../x' or '/tmp/x' cannot
+    send the default output elsewhere or hide it."""
+    return re.sub(r"[^\w.-]", "_", name, flags=re.ASCII).lstrip(".") or "scene"
+
+
 def _render(a) -> int:
+    from .io import check_writable
     from .renderer import Renderer
     from .scene import load_scene
 
     scene = load_scene(a.scene)
     if a.resolution is not None:
         scene = scene.with_resolution(*a.resolution)
-    out = a.output or f"{scene.name}.exr"
+    out = a.output or f"{file_stem(scene.name)}.exr"
     ext = os.path.splitext(out)[1].lower()
     if ext not in (".exr", ".png"):
         raise ValueError(f"--output: must end in .exr or .png, got {out!r}")
-    if not os.path.isdir(os.path.dirname(os.path.abspath(out))):
-        raise ValueError(f"--output: folder {os.path.dirname(os.path.abspath(out))!r} does not exist")
-    if os.path.isdir(out):
-        raise ValueError(f"--output: {out!r} is a folder")
+    check_writable(out, "--output")
+    if a.png and ext == ".exr":   # the preview too, before the render
+        check_writable(os.path.splitext(out)[0] + ".png", "--png")
     opts = {"rsm_resolution": a.rsm, "vsgl_count": a.vsgls, "vsgl_sampling": a.sampling,
             "diffuse_method": a.diffuse, "glossy_method": a.glossy, "diffuse_emission": a.emission,
             "reference_spp": a.spp,
             "reference_strategy": a.reference_strategy,
             "seed": a.seed, "fast_math": a.fast_math, "flush_subnormals": a.flush_subnormals, "effects": a.effects}
     opts = {k: v for k, v in opts.items() if v is not None}
-    for k, v in opts.items():   # check here, before a device is opened, and name the flag
-        try:
-            validate_options({k: v}, "", error=ValueError)
-        except ValueError as e:
-            raise ValueError(f"{_FLAGS[k]}: {str(e).split(': ', 1)[-1]}") from None
+    _check_flags(opts)
     with Renderer(scene, device=a.device, **opts) as r:
         frame = r.render(a.method, progress=not a.quiet)
     frame.save(out, png=a.png)
@@ -220,10 +241,11 @@ def _bench(a) -> int:
         from .scene import load_scene
 
         load_scene(a.scene)   # bad input fails here, before any work
+        _check_flags({"reference_spp": a.spp} if a.spp is not None else {})
         if not os.path.isdir(a.out):
             raise ValueError(f"--out: folder {a.out!r} does not exist")
         res = bench.accuracy_bench(a.scene, quick=a.quick, resolution=a.res, spp=a.spp, frames=a.frames)
-        stem = os.path.join(a.out, res["scene"])
+        stem = os.path.join(a.out, file_stem(res["scene"]))
         md = bench.accuracy_markdown(res)
         bench.write_results(stem, res, md)
         bench.accuracy_plot(res, stem + ".png")

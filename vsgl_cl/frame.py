@@ -27,14 +27,14 @@ class Frame:
 
     def save(self, path: str, png: bool = False):
         """Write `path`: .exr (image + one layer per AOV) or .png (tone-mapped preview).
-        With png=True an .exr also gets a preview beside it. Both are written atomically."""
+        With png=True an .exr also gets a preview beside it. Written atomically: neither file is
+        replaced unless both are written."""
         path = os.fspath(path)
         ext = os.path.splitext(path)[1].lower()
         if ext == ".exr":
             meta = {"vsgl_method": self.method, "vsgl_device": self.device.get("name", "")}
-            io.write_exr(path, self.image, self.aovs, meta)
-            if png:
-                io.write_png(os.path.splitext(path)[0] + ".png", self.image)
+            io.write_exr(path, self.image, self.aovs, meta,
+                         preview=os.path.splitext(path)[0] + ".png" if png else None)
         elif ext == ".png":
             io.write_png(path, self.image)
         else:

@@ -22,38 +22,63 @@ def check_writable(path: str, field: str):
         raise ValueError(f"{field}: {path!r} is a folder")
 
 
+NAME_MAX = 255   # bytes in one file name on Linux, macOS and Windows file systems
+
+
 @contextlib.contextmanager
 def atomic_path(path: str):
     """Yield a temporary path beside `path`; on success rename it over `path`, else delete it."""
-    path = os.fspath(path)
+    with atomic_paths(path) as (tmp,):
+        yield tmp
+
+
+@contextlib.contextmanager
+def atomic_paths(*paths: str):
+    """atomic_path for several outputs (an EXR and its PNG preview): yield their temporary paths;
+    only once all are written is each renamed over its output, so a failure while writing any of
+    them leaves every earlier file as it was."""
+    tmps = []
+    try:
+        for p in paths:
+            tmps.append(_temporary(os.fspath(p)))
+        yield tuple(tmps)
+        for tmp, p in zip(tmps, paths):
+            try:
+                os.replace(tmp, p)
+            except OSError as e:   # name the output, not the temporary file
+                raise OSError(e.errno, e.strerror, os.fspath(p)) from None
+    except BaseException:
+        for tmp in tmps:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+        raise
+
+
+def _temporary(path: str) -> str:
+    """Create an empty temporary file beside `path` and return its name: hidden, random, and no
+    longer than NAME_MAX bytes where `path`'s own name is not (its stem is shortened to fit)."""
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise ValueError(f"output: folder {folder!r} does not exist")
+    if os.path.isdir(path):   # found before anything is written, not when the rename fails
+        raise OSError(errno.EISDIR, "Is a directory", path)
     stem, ext = os.path.splitext(os.path.basename(path))
+    room = max(0, NAME_MAX - len(os.fsencode(f"..12345678.tmp{ext}")))
+    while len(os.fsencode(stem)) > room:   # whole characters off the end
+        stem = stem[:-1]
     # Not tempfile.mkstemp: its 0600 mode would end up on the output. Mode 0666 & ~umask is
     # what a plain open() gives; O_EXCL keeps the name ours.
     for _ in range(100):
         tmp = os.path.join(folder, f".{stem}.{secrets.token_hex(4)}.tmp{ext}")
         try:
             fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            break
         except FileExistsError:
             continue
         except OSError as e:
             raise OSError(e.errno, e.strerror, path) from None
-    else:
-        raise OSError(errno.EEXIST, "cannot create a temporary file", path)
-    os.close(fd)
-    try:
-        yield tmp
-        try:
-            os.replace(tmp, path)
-        except OSError as e:   # name the output, not the temporary file
-            raise OSError(e.errno, e.strerror, path) from None
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+        os.close(fd)
+        return tmp
+    raise OSError(errno.EEXIST, "cannot create a temporary file", path)
 
 
 def _check_image(name, a, shape=None):
@@ -65,22 +90,28 @@ def _check_image(name, a, shape=None):
     return np.ascontiguousarray(a, np.float32)   # OpenEXR writes non-contiguous arrays wrongly
 
 
-def write_exr(path: str, image: np.ndarray, aovs: dict | None = None, metadata: dict | None = None):
-    """EXR with the image as R, G, B and one layer per AOV (`direct.R`, `direct.G`, ...)."""
+def write_exr(path: str, image: np.ndarray, aovs: dict | None = None, metadata: dict | None = None,
+              preview: str | None = None):
+    """EXR with the image as R, G, B and one layer per AOV (`direct.R`, `direct.G`, ...).
+    `preview`: also a tone-mapped PNG of the image at that path, the two replaced together once
+    both are written (atomic_paths)."""
     import OpenEXR
 
-    channels = {"RGB": _check_image("image", image)}
+    image = _check_image("image", image)
+    channels = {"RGB": image}   # OpenEXR.File turns the values into its Channel objects
     for k, v in (aovs or {}).items():
-        channels[k] = _check_image(f"aovs[{k!r}]", v, channels["RGB"].shape)
+        channels[k] = _check_image(f"aovs[{k!r}]", v, image.shape)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     for k, v in (metadata or {}).items():
         header[k] = str(v)
-    with atomic_path(path) as tmp:
+    with atomic_paths(path, *([preview] if preview is not None else [])) as tmps:
         with OpenEXR.File(header, channels) as f:
             try:
-                f.write(tmp)
+                f.write(tmps[0])
             except RuntimeError as e:   # OpenEXR reports I/O failures (disk full, ...) this way
-                raise OSError(errno.EIO, str(e), path) from None
+                raise OSError(errno.EIO, str(e), os.fspath(path)) from None
+        if preview is not None:
+            _png(tmps[1], image, None)
 
 
 def read_exr(path: str) -> dict:
@@ -113,8 +144,12 @@ def tonemap(image: np.ndarray, white: float | None = None) -> np.ndarray:
 
 def write_png(path: str, image: np.ndarray, white: float | None = None):
     """Tone-mapped 8-bit PNG preview of a linear (H, W, 3) image."""
+    image = _check_image("image", image)
+    with atomic_path(path) as tmp:
+        _png(tmp, image, white)
+
+
+def _png(tmp: str, image: np.ndarray, white: float | None):
     from PIL import Image
 
-    data = tonemap(_check_image("image", image), white)
-    with atomic_path(path) as tmp:
-        Image.fromarray(data, "RGB").save(tmp, format="PNG")
+    Image.fromarray(tonemap(image, white), "RGB").save(tmp, format="PNG")

@@ -16,6 +16,12 @@ from typing import Any, Mapping
 import numpy as np
 
 ALPHA_MIN = 2.0 ** -31  # GGX alpha floor (VSGL_MATH.md §1.9): alpha^4 stays a normal float32.
+# The range of every coordinate (geometry, camera, lights, animation path) and of every light's
+# intensity or irradiance: the device works in float32, where squared distances must stay finite
+# ((2 sqrt(3) 1e18)^2 < FLT_MAX) and sums of flux over texels, lights and lobes need headroom
+# below FLT_MAX = 3.4e38 (measured: 1e36 renders finite with every method, 1e38 overflows).
+COORD_MAX = 1e18
+INTENSITY_MAX = 1e30
 
 METHODS = ("direct", "vsgl", "vpl", "vpl_visibility", "reference")
 SAMPLING_MODES = ("mip", "fis", "modified_fis", "two")
@@ -62,7 +68,7 @@ def _num(v, path, lo=None, hi=None, lo_open=False, hi_open=False) -> float:
 
 
 def _int(v, path, lo=None, hi=None) -> int:
-    if not (isinstance(v, int) and not isinstance(v, bool)):
+    if not (isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))):
         if isinstance(v, float) and math.isfinite(v) and v.is_integer():
             v = int(v)
         else:
@@ -76,6 +82,14 @@ def _vec(v, path, n=3, **bounds) -> np.ndarray:
     if not isinstance(v, (list, tuple)) or len(v) != n:
         _fail(path, f"must be a list of {n} numbers, got {_describe(v)}")
     return np.array([_num(x, f"{path}[{i}]", **bounds) for i, x in enumerate(v)], dtype=np.float64)
+
+
+def _position(v, path) -> np.ndarray:
+    return _vec(v, path, lo=-COORD_MAX, hi=COORD_MAX)
+
+
+def _intensity(v, path) -> np.ndarray:
+    return _vec(v, path, lo=0.0, hi=INTENSITY_MAX)
 
 
 def _str(v, path) -> str:
@@ -239,14 +253,18 @@ class Scene:
         return replace(self, lights=tuple(lights))
 
     def with_resolution(self, width: int, height: int) -> "Scene":
-        """The scene with its camera's image size changed (render --resolution)."""
-        return replace(self, camera=replace(self.camera, width=int(width), height=int(height)))
+        """The scene with its camera's image size changed (render --resolution), each 1..8192
+        as camera.resolution (SceneError naming resolution[0] or [1])."""
+        w, h = _int(width, "resolution[0]", 1, 8192), _int(height, "resolution[1]", 1, 8192)
+        return replace(self, camera=replace(self.camera, width=w, height=h))
 
     def animated(self, frame: int) -> "Scene":
         """The scene at animation frame `frame` (light `animation.light` moved along the path)."""
         if self.animation is None:
             raise ValueError("frame: this scene has no animation block")
         a = self.animation
+        if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)):
+            raise ValueError(f"frame: must be an integer, got {_describe(frame)}")
         if not 0 <= frame < a.frames:
             raise ValueError(f"frame: must be in [0, {a.frames - 1}], got {frame}")
         light = self.lights[a.light]
@@ -393,6 +411,18 @@ def _face_normals(tris):
     return n / np.maximum(ln, 1e-300), ln[:, 0]
 
 
+def _unit_rows(normals, fallback):
+    """(T, 3, 3) corner normals made unit length, each first divided by its largest component so
+    that neither huge nor tiny ones overflow or underflow; a zero or non-finite one takes the
+    face's `fallback` (T, 3) normal."""
+    m = np.max(np.abs(normals), axis=2, keepdims=True)
+    ok = np.isfinite(m) & (m > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = normals / np.where(ok, m, 1.0)
+        n /= np.linalg.norm(n, axis=2, keepdims=True)   # 1 <= |n| <= sqrt(3) here
+    return np.where(ok, n, fallback[:, None, :])
+
+
 def load_obj(path: str, jpath: str) -> tuple[np.ndarray, np.ndarray | None]:
     """Wavefront OBJ -> (triangles (T,3,3), corner normals (T,3,3) or None). Polygons are fanned."""
     verts, norms, tris, tri_n = [], [], [], []
@@ -401,6 +431,8 @@ def load_obj(path: str, jpath: str) -> tuple[np.ndarray, np.ndarray | None]:
         fh = open(path, "r", encoding="utf-8", errors="replace")
     except OSError as e:
         _fail(jpath, f"cannot read OBJ file {path!r}: {e.strerror}")
+    except ValueError as e:   # a NUL in the path
+        _fail(jpath, f"cannot read OBJ file {path!r}: {e}")
     with fh:
         for lineno, line in enumerate(fh, 1):
             parts = line.split()
@@ -472,6 +504,8 @@ def load_scene(src, base_dir=None) -> Scene:
             raise SceneError(f"{source}: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
         except ValueError as e:   # not UTF-8, or an integer literal past Python's digit limit
             raise SceneError(f"{source}: invalid JSON: {e}") from None
+        except RecursionError:
+            raise SceneError(f"{source}: invalid JSON: nested too deeply") from None
         base = os.path.dirname(os.path.abspath(source))
     elif isinstance(src, Mapping):
         data = src
@@ -502,8 +536,8 @@ def _parse(d, base, source) -> Scene:
 
 def _camera(c) -> Camera:
     _dict(c, "camera", required=("position", "look_at", "fov_y_deg", "resolution"), optional=("up",))
-    pos = _vec(c["position"], "camera.position")
-    at = _vec(c["look_at"], "camera.look_at")
+    pos = _position(c["position"], "camera.position")
+    at = _position(c["look_at"], "camera.look_at")
     up = _vec(c.get("up", [0, 1, 0]), "camera.up")
     fov = _num(c["fov_y_deg"], "camera.fov_y_deg", 0, 180, lo_open=True, hi_open=True)
     res = c["resolution"]
@@ -553,25 +587,25 @@ def _lights(ls):
         if kind == "spot":
             _dict(L, p, required=("type", "position", "intensity", "cutoff_deg"),
                   optional=("direction", "look_at", "beam_deg"))
-            pos = _vec(L["position"], f"{p}.position")
+            pos = _position(L["position"], f"{p}.position")
             if ("direction" in L) == ("look_at" in L):
                 _fail(f"{p}.direction", "give exactly one of direction or look_at")
             if "direction" in L:
                 axis = _unit(_vec(L["direction"], f"{p}.direction"), f"{p}.direction")
             else:
-                axis = _unit(_vec(L["look_at"], f"{p}.look_at") - pos, f"{p}.look_at")
-            inten = _vec(L["intensity"], f"{p}.intensity", lo=0.0)
+                axis = _unit(_position(L["look_at"], f"{p}.look_at") - pos, f"{p}.look_at")
+            inten = _intensity(L["intensity"], f"{p}.intensity")
             cutoff = _num(L["cutoff_deg"], f"{p}.cutoff_deg", 0, 90, lo_open=True, hi_open=True)
             beam = _num(L.get("beam_deg", 0.75 * cutoff), f"{p}.beam_deg", 0, cutoff)
             out.append(SpotLight(pos, axis, inten, cutoff, beam))
         elif kind == "point":
             _dict(L, p, required=("type", "position", "intensity"))
-            out.append(PointLight(_vec(L["position"], f"{p}.position"),
-                                  _vec(L["intensity"], f"{p}.intensity", lo=0.0)))
+            out.append(PointLight(_position(L["position"], f"{p}.position"),
+                                  _intensity(L["intensity"], f"{p}.intensity")))
         else:
             _dict(L, p, required=("type", "direction", "irradiance"))
             axis = _unit(_vec(L["direction"], f"{p}.direction"), f"{p}.direction")
-            out.append(DirectionalLight(axis, _vec(L["irradiance"], f"{p}.irradiance", lo=0.0)))
+            out.append(DirectionalLight(axis, _intensity(L["irradiance"], f"{p}.irradiance")))
     return tuple(out)
 
 
@@ -613,8 +647,8 @@ def _objects(objs, mat_index, base):
         m = o["material"]
         if not isinstance(m, str) or m not in mat_index:
             _fail(f"{p}.material", f"unknown material {_describe(m)} (defined: {', '.join(mat_index)})")
-        if not np.all(np.abs(tris) <= np.finfo(np.float32).max):   # also catches inf/NaN from a transform
-            _fail(p, "coordinates overflow float32")
+        if not np.all(np.abs(tris) <= COORD_MAX):   # also catches inf/NaN from a transform
+            _fail(p, f"coordinates must be within +-{COORD_MAX:g} (squared distances in float32)")
         fn, area2 = _face_normals(tris)
         edge = np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
         keep = area2 > 1e-10 * edge ** 2
@@ -622,8 +656,7 @@ def _objects(objs, mat_index, base):
         if normals is None:
             normals = np.repeat(fn[:, None, :], 3, axis=1)
         else:
-            ln = np.linalg.norm(normals, axis=2, keepdims=True)
-            normals = np.where(ln > 1e-12, normals / np.maximum(ln, 1e-300), fn[:, None, :])
+            normals = _unit_rows(normals, fn)
         all_t.append(tris[keep])
         all_n.append(normals[keep])
         all_m.append(np.full(int(keep.sum()), mat_index[m], np.int32))
@@ -649,8 +682,8 @@ def _transform(t, p, tris, normals):
     rot = _rot_z(rz) @ _rot_y(ry) @ _rot_x(rx)  # X first, then Y, then Z
     tr = _vec(t.get("translate", [0, 0, 0]), f"{p}.translate")
     tris = (tris * s) @ rot.T + tr
-    if normals is not None:
-        normals = (normals / s) @ rot.T  # inverse transpose of the linear part
+    if normals is not None:   # the inverse transpose of the linear part, diag(1/s), times min |s|:
+        normals = (normals * (np.min(np.abs(s)) / s)) @ rot.T   # the same directions, no overflow
     return tris, normals
 
 
@@ -663,5 +696,5 @@ def _animation(a, lights):
     path = a["path"]
     if not isinstance(path, list) or not path:
         _fail("animation.path", "must be a non-empty list of [x, y, z] points")
-    pts = np.array([_vec(q, f"animation.path[{i}]") for i, q in enumerate(path)])
+    pts = np.array([_position(q, f"animation.path[{i}]") for i, q in enumerate(path)])
     return Animation(frames, light, pts)
