@@ -35,6 +35,37 @@ def test_spot_flux_is_the_cone_integral(cutoff, beam):
     np.testing.assert_allclose(_total(rsms), spot_cone_flux(I, cutoff, beam), rtol=1e-3)
 
 
+@pytest.mark.parametrize("cutoff", [85.0, 89.9])
+def test_wide_spot_lights_what_its_cone_lights(cutoff):
+    """A spot of cutoff = beam near 90 degrees below a ceiling lights it as a point light does:
+    the ceiling's flux in the RSM is I times its solid angle (4 atan(u^2 / sqrt(1 + 2 u^2)) for a
+    square of half-width u h at height h, all inside the cone), and the floor's one-bounce VPL
+    light equals the point light's. Texels evenly spaced on the image plane lost it all at 89.9
+    degrees (the centre rays of the 1.4 sr centre texels missed the ceiling) and 18% at 85 degrees
+    with N = 16; evenly spaced in angle, no texel inside the cone exceeds 0.15 sr at N = 16 (it
+    was 0.74 and 1.55 sr; the largest now are in the corners, near 90 degrees in both directions)."""
+    p, n = [0.3, 0.5, 0.2], 64
+    plates = [ground(half=2.0, material="white"), {"type": "quad", "origin": [-2, 1, -2], "edge1": [4, 0, 0],
+                                                   "edge2": [0, 0, 4], "material": "white"}]
+    spot = {"type": "spot", "position": p, "direction": [0, 1, 0], "intensity": [1, 1, 1],
+            "cutoff_deg": cutoff, "beam_deg": cutoff}
+    cam = {"position": [0, 0.9, 0.001], "look_at": [0, 0, 0], "up": [0, 0, -1], "fov_y_deg": 30, "resolution": [8, 8]}
+    s, rsms = _rsms(scene([spot], plates, camera=cam), n)
+    r = rsms[0]
+    dw, weight, _ = raycast._spot_texels(tuple(s.lights[0].direction), cutoff, cutoff, 16)
+    assert dw[weight > 0].max() < 0.15
+    on_ceiling = r.position[..., 1].astype(np.float64) + r.frame_origin[1] > 0.99
+    # the ceiling's corners are 0.5 up and (2.3, 2.2) / (1.7, 1.8) across: four rectangles
+    omega = sum(math.atan(a * b / math.sqrt(1 + a * a + b * b)) for a in (2.3 / 0.5, 1.7 / 0.5) for b in (2.2 / 0.5, 1.8 / 0.5))
+    np.testing.assert_allclose(r.flux[..., 0][on_ceiling].astype(np.float64).sum(), omega, rtol=0.01)
+    point = scene([{"type": "point", "position": p, "intensity": [1, 1, 1]}], plates, camera=cam)
+    ind = {}
+    for name, d in (("spot", scene([spot], plates, camera=cam)), ("point", point)):
+        with vsgl_cl.Renderer(vsgl_cl.load_scene(d), rsm_resolution=32) as rr:
+            ind[name] = rr.render("vpl").aovs["indirect"].astype(np.float64).mean()
+    np.testing.assert_allclose(ind["spot"], ind["point"], rtol=0.01)
+
+
 def test_point_flux_is_four_pi_i():
     I = np.array([1.0, 2.0, 3.0])
     d = scene([{"type": "point", "position": [0.2, -0.1, 0.3], "intensity": I.tolist()}], [closed_box(1.0)])
@@ -65,8 +96,11 @@ def test_directional_flux_is_irradiance_times_area(direction):
 
 def test_reflected_flux_and_empty_texels():
     mats = {"white": {"diffuse": [0.5, 0.4, 0.3], "specular": [0.2, 0.3, 0.4], "roughness": 0.4}}
-    # Half width 0.25 at distance 1 is exactly 8 texels of 2/64: the plate's edges are texel edges.
-    small = {"type": "quad", "origin": [-0.25, 0, -0.25], "edge1": [0, 0, 0.5], "edge2": [0.5, 0, 0], "material": "white"}
+    # A spot's texels are evenly spaced in angle (raycast._spot_texels): at a 45 degree cutoff and
+    # N = 64, tan(10 x 90/64 degrees) at distance 1 is 10 texels off the axis, so the plate's edges
+    # are texel edges.
+    h = math.tan(math.radians(10 * 90 / 64))
+    small = {"type": "quad", "origin": [-h, 0, -h], "edge1": [0, 0, 2 * h], "edge2": [2 * h, 0, 0], "material": "white"}
     d = scene([{"type": "spot", "position": [0, 1, 0], "direction": [0, -1, 0], "intensity": [1, 1, 1],
                 "cutoff_deg": 45}], [small], mats)
     _, (r,) = _rsms(d, 64)
@@ -83,10 +117,10 @@ def test_reflected_flux_and_empty_texels():
     assert np.all(np.sum(r.normal * r.to_light, -1)[hit] > 0)
     tl = np.array([0, 1, 0]) - (r.position + r.frame_origin)[hit]
     np.testing.assert_allclose(r.to_light[hit], tl / np.linalg.norm(tl, axis=-1, keepdims=True), atol=1e-5)
-    # Footprints of the hit texels tile the plate: total area 0.25 (centre-sampled d^2/cos per texel:
-    # O(1/N^2) error).
-    assert hit.sum() == 16 * 16
-    assert r.footprint.sum() == pytest.approx(0.25, rel=1e-3)
+    # Footprints of the hit texels tile the plate: total area (2 h)^2 (centre-sampled d^2/cos per
+    # texel: O(1/N^2) error).
+    assert hit.sum() == 20 * 20
+    assert r.footprint.sum() == pytest.approx((2 * h) ** 2, rel=1e-3)
 
 
 def test_rsm_row_zero_is_the_top_of_the_light_image():

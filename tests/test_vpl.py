@@ -46,6 +46,24 @@ def test_vpl_visibility_casts_indirect_shadows(monkeypatch):
     np.testing.assert_allclose(c.aovs["indirect"], b.aovs["indirect"], rtol=1e-5, atol=1e-9)
 
 
+def test_no_light_leaves_a_sealed_box_through_its_edges():
+    """A point light inside a closed box, centred so that RSM texels fall on the box's vertical
+    edges; outside, a wall the camera sees. No VPL may light it: with the VPL's end offset along
+    its normal (toward the pixel's side) an edge texel stayed on the other wall's plane and wall
+    pixels got light through it (258 of 1024 at RSM 64); offset toward the light it came from, none do."""
+    d = scene([{"type": "point", "position": [0, 0.7, 0], "intensity": [1, 1, 1]}],
+              [{"type": "quad", "origin": [-3, 0, -3], "edge1": [0, 0, 6], "edge2": [6, 0, 0], "material": "white"},
+               {"type": "box", "min": [-0.5, 0, -0.5], "max": [0.5, 1, 0.5], "material": "white"},
+               {"type": "quad", "origin": [2, 0, -3], "edge1": [0, 3, 0], "edge2": [0, 0, 6], "material": "white"}],
+              camera={"position": [0.9, 1, 0], "look_at": [2, 0.5, 0], "up": [0, 1, 0], "fov_y_deg": 60,
+                      "resolution": [32, 32]})
+    with vsgl_cl.Renderer(d, rsm_resolution=32) as r:
+        f = r.render("vpl_visibility")
+        free = r.render("vpl")
+    assert free.aovs["indirect"].max() > 0   # without visibility the box's walls light the outside
+    assert np.all(f.aovs["indirect"] == 0)
+
+
 def test_importance_sampled_vpl_subsets_are_unbiased_and_redrawn_each_frame():
     d = _corner()
     d["animation"] = {"frames": 3, "light": 0, "path": [[0, 1.8, 0.5], [0.01, 1.8, 0.5]]}

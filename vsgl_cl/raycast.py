@@ -499,19 +499,25 @@ def _rect_solid_angle(u0, u1, v0, v1):
     return F(u1, v1) - F(u0, v1) - F(u1, v0) + F(u0, v0)
 
 
-def _perspective_texels(axis, right, up, tan_half, n):
+def _perspective_texels(axis, right, up, tan_half, n, equiangular=False):
     """Unit directions (N*N,3) through texel centres, their exact solid angles (N*N,) and the
     directions in float32 (_rows32); all read-only, cached per frame and resolution (every frame
-    of a still light reuses them)."""
+    of a still light reuses them). Texel edges on the image plane at unit distance are evenly
+    spaced, or with `equiangular` the tangents of evenly spaced angles (a spot's face)."""
     return _texels(tuple(np.asarray(axis, float)), tuple(np.asarray(right, float)), tuple(np.asarray(up, float)),
-                   float(tan_half), int(n))
+                   float(tan_half), int(n), bool(equiangular))
 
 
 @functools.lru_cache(maxsize=64)
-def _texels(axis, right, up, tan_half, n):
+def _texels(axis, right, up, tan_half, n, equiangular):
     axis, right, up = (np.asarray(a, np.float64) for a in (axis, right, up))
-    edges = np.linspace(-tan_half, tan_half, n + 1)
-    c = 0.5 * (edges[1:] + edges[:-1])
+    if equiangular:   # edges and centres at evenly spaced angles from the axis, in each image direction
+        a = np.linspace(-math.atan(tan_half), math.atan(tan_half), n + 1)
+        edges, c = np.tan(a), np.tan(0.5 * (a[1:] + a[:-1]))
+        edges[0], edges[-1] = -tan_half, tan_half
+    else:
+        edges = np.linspace(-tan_half, tan_half, n + 1)
+        c = 0.5 * (edges[1:] + edges[:-1])
     uu, vv = np.meshgrid(c, c[::-1])   # row 0 at the top (largest v)
     d = axis + uu[..., None] * right + vv[..., None] * up
     d = d / np.linalg.norm(d, axis=-1, keepdims=True)
@@ -534,10 +540,16 @@ def spot_falloff(cos_theta, cutoff_deg, beam_deg):
 @functools.lru_cache(maxsize=64)
 def _spot_texels(direction, cutoff_deg, beam_deg, n):
     """A spot light's texel solid angles, falloff x solid angle (N*N,) and float32 directions (as
-    _texels), read-only, cached per light frame and resolution like _texels (~0.2 ms a face at 64 x 64)."""
+    _texels), read-only, cached per light frame and resolution like _texels (~0.2 ms a face at 64 x 64).
+
+    One face spanning the cutoff, its texels evenly spaced in angle: evenly spaced on the image
+    plane, a wide cone's centre texels are huge (at a cutoff of 89.9 degrees and N = 128 each of
+    the four centre texels covered 1.4 sr and the centre rays missed a ceiling the whole cone
+    lit: no indirect light at all; at 85 degrees and N = 16, 18% lost). Evenly spaced angles
+    give every texel about (2 cutoff / N)^2 sr."""
     axis = np.asarray(direction, np.float64)
     t, b = onb(axis)
-    d, dw, d32 = _perspective_texels(axis, t, b, math.tan(math.radians(cutoff_deg)), n)
+    d, dw, d32 = _perspective_texels(axis, t, b, math.tan(math.radians(cutoff_deg)), n, equiangular=True)
     weight = spot_falloff(d @ axis, cutoff_deg, beam_deg) * dw
     weight.setflags(write=False)
     return dw, weight, d32
@@ -690,29 +702,32 @@ def light_visibility(scene: Scene, tracer: Tracer, gbuf: GBuffer) -> np.ndarray:
     return out.reshape(len(scene.lights), h, w)
 
 
-def pair_visibility(tracer: Tracer, gbuf: GBuffer, points: np.ndarray, normals: np.ndarray, npad: int,
-                    active: np.ndarray | None = None) -> np.ndarray:
+def pair_visibility(tracer: Tracer, gbuf: GBuffer, points: np.ndarray, normals: np.ndarray, to_light: np.ndarray,
+                    npad: int, active: np.ndarray | None = None) -> np.ndarray:
     """(P, npad) uint8: 1 where G-buffer pixel i sees point p (VPLs with visibility), else 0.
 
-    `points` (P, 3) are world positions on surfaces with unit `normals` facing their light;
-    both ends are offset by tracer.epsilon along their normals toward each other's side, and the
-    ray stops that far short of the point. Pixels that missed the scene, and points not in
-    `active` (P,) bool (VPLs without flux), get 0 and cost no ray."""
+    `points` (P, 3) are world positions of RSM texels, `normals` their unit normals facing the
+    light and `to_light` the unit directions from each toward its light (RSM.normal, .to_light).
+    The pixel's end is offset by tracer.epsilon along its geometric normal toward the point's
+    side; the point's end by epsilon (n + w_l), into the free space its light came through (at
+    least epsilon off its surface, and off a second wall meeting it at an edge: offset along the
+    normal toward the pixel instead, such a texel stayed on that wall's plane and rays along its
+    outside reached it, so a box lit inside lit the wall outside), and the ray goes all the way
+    to it. Pixels that missed the scene, and points not in `active` (P,) bool (VPLs without
+    flux), get 0 and cost no ray."""
     h, w = gbuf.material.shape
     valid = np.flatnonzero(gbuf.material.reshape(-1) >= 0)
     x = gbuf.position.reshape(-1, 3)[valid].astype(np.float64) + gbuf.frame_origin
     ng = gbuf.geo_normal.reshape(-1, 3)[valid].astype(np.float64)
     eps = tracer.epsilon
     out = np.zeros((len(points), npad), np.uint8)
-    for k, (y, ny) in enumerate(zip(np.asarray(points, np.float64), np.asarray(normals, np.float64))):
+    ends = np.asarray(points, np.float64) + eps * (np.asarray(normals, np.float64) + np.asarray(to_light, np.float64))
+    for k, y in enumerate(ends):
         if active is not None and not active[k]:
             continue
         d = y - x
-        side_x = np.where(np.sum(d * ng, axis=1) >= 0, 1.0, -1.0)[:, None]
-        side_y = np.where(d @ ny <= 0, 1.0, -1.0)[:, None]   # y's offset toward x's side
-        o = x + side_x * ng * eps
-        t = (y + side_y * ny * eps) - o
+        o = x + np.where(np.sum(d * ng, axis=1) >= 0, eps, -eps)[:, None] * ng
+        t = y - o
         dist = np.linalg.norm(t, axis=1)
-        dirs = t / np.maximum(dist, 1e-30)[:, None]
-        out[k, valid] = tracer.visible(o, dirs, np.maximum(dist - eps, 0.0))
+        out[k, valid] = tracer.visible(o, t / np.maximum(dist, 1e-30)[:, None], dist)
     return out

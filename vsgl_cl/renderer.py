@@ -127,9 +127,10 @@ class Renderer:
             else:
                 t3 = time.perf_counter()
                 pts = np.concatenate([r.position.reshape(-1, 3) for r in rsms]).astype(np.float64) + self.tracer.origin
-                nrm = np.concatenate([r.normal.reshape(-1, 3) for r in rsms]).astype(np.float64)
+                nrm, tl = (np.concatenate([getattr(r, k).reshape(-1, 3) for r in rsms]).astype(np.float64)
+                           for k in ("normal", "to_light"))
                 lit = np.concatenate([(r.flux_diffuse + r.flux_specular).reshape(-1, 3).sum(1) > 0 for r in rsms])
-                ind = vpl.gather(rt, gb, self._materials, vpls, (self.tracer, gbuf, pts, nrm, lit),
+                ind = vpl.gather(rt, gb, self._materials, vpls, (self.tracer, gbuf, pts, nrm, tl, lit),
                                  defines=self.effects.defines())
                 timings["embree_vpl_visibility"] = (time.perf_counter() - t3) * 1e3
                 ran += ["embree_vpl_visibility", "vpl_gather"]

@@ -41,7 +41,8 @@ def gather(rt, gb: dict, materials_buf, vpls: VPLs, visibility=None, defines: di
     """Enqueue vpl_gather; returns (diffuse, glossy) SoA device buffers, glossy None where
     glossy receivers are compiled out (`defines`, vsgl_cl.effects).
 
-    visibility: None, or (tracer, gbuf, world positions (P,3), normals (P,3), active (P,) bool) of
+    visibility: None, or (tracer, gbuf, world positions (P,3), normals facing their light (P,3),
+    unit directions toward it (P,3), active (P,) bool) of
     the VPLs, traced in chunks of VPLs so memory stays bounded; inactive (unlit) VPLs cost no ray."""
     n = gb["npad"]
     defines = dict(defines or {})
@@ -53,12 +54,13 @@ def gather(rt, gb: dict, materials_buf, vpls: VPLs, visibility=None, defines: di
         rt.run("vpl_gather", kernel, (n // rt.vw,), None, np.int32(n), np.int32(0), np.int32(vpls.count),
                np.int32(0), np.int32(0), *args, rt.buffer(np.zeros(4, np.uint8)), out_d, out_s, guarded=True)
         return out_d, out_s
-    tracer, gbuf, points, normals, active = visibility
+    tracer, gbuf, points, normals, to_light, active = visibility
     chunk = max(1, VISIBILITY_PAIRS // n)
     first = True
     for p0 in range(0, vpls.count, chunk):
         p1 = min(p0 + chunk, vpls.count)
-        vis = raycast.pair_visibility(tracer, gbuf, points[p0:p1], normals[p0:p1], n, active[p0:p1])
+        vis = raycast.pair_visibility(tracer, gbuf, points[p0:p1], normals[p0:p1], to_light[p0:p1], n,
+                                     active[p0:p1])
         rt.run("vpl_gather", kernel, (n // rt.vw,), None, np.int32(n), np.int32(p0), np.int32(p1), np.int32(1),
                np.int32(not first), *args, rt.buffer(vis), out_d, out_s, guarded=True)
         rt.queue.finish()   # the chunk's visibility buffer can go
