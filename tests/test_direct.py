@@ -110,3 +110,27 @@ def test_occluder_casts_a_shadow():
     # The top of the blocker faces the light and is lit (no self-shadowing from the ray offset).
     top = np.abs(pos[..., 1] - 0.5) < 1e-4
     assert top.sum() > 20 and np.all(img[top] > 0)
+
+
+def test_a_small_objects_shadow_does_not_depend_on_the_grounds_size():
+    """A 10 cm cube under a 45-degree sun: its shadow on the floor is x in (0.05, 0.15) however
+    large the ground around it is. The shadow-ray offset scaled with the scene's diameter (1e-4 of
+    it), so on a 400 m ground 234 of the 396 floor pixels inside that shadow came out lit; now
+    it is 64 float32 ulps of the scene's extent (Tracer.epsilon) and the masks are equal."""
+    masks = []
+    for half in (2, 200):
+        d = scene([{"type": "directional", "direction": [1, -1, 0], "irradiance": [1, 1, 1]}],
+                  [ground(half=half), {"type": "box", "min": [-0.05, 0, -0.05], "max": [0.05, 0.1, 0.05],
+                                       "material": "white"}],
+                  camera={"position": [0.1, 1, 0.0001], "look_at": [0.1, 0, 0], "up": [0, 0, -1], "fov_y_deg": 16,
+                          "resolution": [64, 64]})
+        with vsgl_cl.Renderer(d) as r:
+            gb = raycast.render_gbuffer(r.scene, r.tracer)
+            lit = r.render("direct").aovs["direct"][..., 0] > 0
+        x = gb.position.astype(np.float64) + gb.frame_origin
+        floor = (gb.material >= 0) & (np.abs(x[..., 1]) < 1e-6)
+        inside = floor & (np.abs(x[..., 2]) < 0.04) & (x[..., 0] > 0.05) & (x[..., 0] < 0.145)
+        assert inside.sum() > 300
+        assert not np.any(lit & inside), half
+        masks.append(lit & floor)
+    np.testing.assert_array_equal(masks[0], masks[1])

@@ -96,11 +96,15 @@ class Tracer:
         # _material_table, and _material_arrays' (scene.materials, arrays) pair.
         self._table = self._tab32 = self._mat32 = self._materials = None
 
-    # Offset of shadow-ray origins and ends: embreex has no tnear. Relative to the scene size, plus
-    # a few float32 ulps of the (frame-relative) coordinates Embree works in.
+    # Offset of shadow-ray origins and ends (embreex has no tnear): 64 float32 ulps of the largest
+    # frame-relative coordinate Embree works in (ulp = 2^-23 |x| at most), well above the few ulps
+    # a float32 hit point is off its surface. It was 1e-4 of the scene's diameter, 850 of those
+    # ulps: a 10 cm cube on a 400 m ground lost 60% of its shadow through the offset. No shipped
+    # scene self-shadows at 1e-7 of its diameter (measured: every pixel that changes has an
+    # occluder at least 1 cm away along its ray, a shadow edge or a contact shadow regained).
     @property
     def epsilon(self) -> float:
-        return 1e-4 * self.diameter + 4e-6 * self.magnitude
+        return 64 * 2.0 ** -23 * self.magnitude
 
     def _spans(self, fn, n):
         """fn(a, b) over [0, n) in spans of _CHUNK on the pool's threads (_share); a caller's per-ray
