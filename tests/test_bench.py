@@ -1,5 +1,6 @@
 """`vsgl-cl bench`: the harness writes its table and data, and what it measures is consistent."""
 import json
+import os
 
 from vsgl_cl import cli
 from test_scenes import SCENE_FILES, SCENE_IDS
@@ -17,3 +18,78 @@ def test_bench_effects_quick(tmp_path, capsys):
     assert res["environment"]["device"]["name"]
     md = (tmp_path / "effects.md").read_text()
     assert "| diffuse_only |" in md and res["environment"]["device"]["name"] in md
+
+
+def _quick_accuracy(runs=2):
+    from vsgl_cl import bench
+
+    path = SCENE_FILES[SCENE_IDS.index("cornell_glossy")]   # animated: the flicker table too
+    return bench.accuracy_bench(path, quick=True, resolution=16, spp=16, frames=2, runs=runs, log=lambda *a: None)
+
+
+def test_accuracy_bench_says_which_rows_are_single_renders_and_the_flicker_floor(tmp_path):
+    """vpl_visibility is rendered once, not warmed (seconds a frame); the header says so instead
+    of claiming the median of `runs` warm renders for it. The flicker table states a perfect
+    method's score, the reference's own noise measured with a second reference sequence."""
+    from vsgl_cl import bench
+
+    res = _quick_accuracy()
+    runs = {r["label"]: r["runs"] for r in res["rows"]}
+    assert {k for k, v in runs.items() if v == 1} == {k for k in runs if k.startswith("vpl_visibility")} != set()
+    assert all(v == 2 for k, v in runs.items() if not k.startswith("vpl_visibility"))
+    md = bench.accuracy_markdown(res)
+    assert "median of 2 warm renders (one render, not warmed: vpl_visibility all" in md
+    floor = res["flicker"]["noise_floor"]
+    assert 0 < floor < 10 and f"a perfect method would score {floor:.4f}" in md
+
+
+def test_accuracy_outputs_are_replaced_together(tmp_path, monkeypatch):
+    """JSON, Markdown and plot are written to temporary files and replaced only once all three
+    are: a failing plot leaves the earlier three as they were (before, JSON and Markdown were
+    already replaced and the old plot stayed beside them)."""
+    import os
+
+    from vsgl_cl import bench
+
+    res = _quick_accuracy(runs=1)
+    stem = str(tmp_path / "cornell_glossy")
+    fig = bench.accuracy_figure(res)
+    bench.write_results(stem, res, bench.accuracy_markdown(res), fig)
+    before = {e: open(stem + e, "rb").read() for e in (".json", ".md", ".png")}
+    assert before[".png"][:4] == b"\x89PNG"
+
+    def fail(*a, **k):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(type(fig), "savefig", fail)
+    res["scene"] = "changed"
+    try:
+        bench.write_results(stem, res, bench.accuracy_markdown(res), fig)
+    except OSError:
+        pass
+    else:
+        raise AssertionError("the failing plot did not fail")
+    assert {e: open(stem + e, "rb").read() for e in (".json", ".md", ".png")} == before
+    assert sorted(os.listdir(tmp_path)) == ["cornell_glossy.json", "cornell_glossy.md", "cornell_glossy.png"]
+
+
+def test_flicker_references_share_their_random_numbers():
+    """bench's flicker references seed frame i with k 2^20 - i, so with the Renderer's seed + i
+    every frame draws the same random numbers: a light that does not move gives the same image
+    in every frame, where plain seeds give independent noise."""
+    import copy
+
+    import numpy as np
+
+    import vsgl_cl
+
+    path = SCENE_FILES[SCENE_IDS.index("cornell_glossy")]
+    d = json.loads(open(path).read())
+    d = copy.deepcopy(d)
+    d["camera"]["resolution"] = [12, 12]
+    d["animation"]["path"] = [d["animation"]["path"][0]]   # the light stays put
+    s = vsgl_cl.load_scene(d, base_dir=os.path.dirname(path))
+    with vsgl_cl.Renderer(s, reference_spp=4) as r:
+        same = [r.render("reference", frame=i, seed=(1 << 20) - i).aovs["indirect"] for i in (0, 1)]
+        plain = [r.render("reference", frame=i).aovs["indirect"] for i in (0, 1)]
+    np.testing.assert_array_equal(same[0], same[1])
+    assert not np.array_equal(plain[0], plain[1])

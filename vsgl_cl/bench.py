@@ -6,6 +6,7 @@ from __future__ import annotations
 import datetime
 import glob
 import json
+import math
 import os
 import platform
 import statistics
@@ -105,17 +106,21 @@ def effects_markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_results(stem: str, result: dict, markdown: str):
-    """bench/results/STEM.json and .md (atomically)."""
-    from .io import atomic_path
+def write_results(stem: str, result: dict, markdown: str, figure=None):
+    """bench/results/STEM.json and .md, and STEM.png of a matplotlib `figure` if given: replaced
+    together once all are written (io.atomic_paths), so no file of an earlier run survives beside
+    them."""
+    from .io import atomic_paths
 
     os.makedirs(os.path.dirname(stem) or ".", exist_ok=True)
-    with atomic_path(stem + ".json") as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
+    paths = [stem + ".json", stem + ".md"] + ([stem + ".png"] if figure is not None else [])
+    with atomic_paths(*paths) as tmps:
+        with open(tmps[0], "w", encoding="utf-8") as fh:
             json.dump(result, fh, indent=1, default=float)
-    with atomic_path(stem + ".md") as tmp:
-        with open(tmp, "w", encoding="utf-8") as fh:
+        with open(tmps[1], "w", encoding="utf-8") as fh:
             fh.write(markdown)
+        if figure is not None:
+            figure.savefig(tmps[2], format="png")
 
 
 # --------------------------------------------------------------------------- accuracy vs time
@@ -163,8 +168,7 @@ def regenerate(stem: str):
     with open(stem + ".json", encoding="utf-8") as fh:
         res = json.load(fh)
     mark_pareto(res["rows"])
-    write_results(stem, res, accuracy_markdown(res))
-    accuracy_plot(res, stem + ".png")
+    write_results(stem, res, accuracy_markdown(res), accuracy_figure(res))
 
 
 def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None, spp: int | None = None,
@@ -225,7 +229,7 @@ def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None
                 score = metrics.score(img, ref)
             score["nonfinite_pixels"] = bad
             row = {"label": label, "family": family, "method": method, "options": opts,
-                   "device_ms": t["device"], "total_ms": t["total"],
+                   "device_ms": t["device"], "total_ms": t["total"], "runs": n_runs,
                    "stages": {k: v for k, v in t.items() if k not in ("device", "total")}, **score}
             rows.append(row)
             log(f"  {label:32s} device {t['device']:9.2f} ms  " + (f"relmse {score['relmse']:.4f}  energy "
@@ -246,9 +250,20 @@ def _flicker(scene, r, spp, frames, quick, log):
 
     frames = min(frames, scene.animation.frames)
     idx = np.linspace(0, scene.animation.frames - 1, frames).round().astype(int)
-    log(f"  flicker: {frames} frames, reference at {max(16, spp // 4)} spp ...")
-    refs = [r.render("reference", frame=int(i), reference_spp=max(16, spp // 4)).aovs["indirect"].astype(np.float64)
-            for i in idx]
+    spp_f = max(16, spp // 4)
+    log(f"  flicker: {frames} frames, two references at {spp_f} spp ...")
+
+    def references(k):
+        """Every frame's reference drawn with the same random numbers (the Renderer seeds frame i
+        with seed + i: seed = k 2^20 - i), so their noise changes little from frame to frame: with
+        a new seed per frame it was ~73% of the best row's flicker index on cornell_glossy."""
+        return [r.render("reference", frame=int(i), reference_spp=spp_f, seed=(k << 20) - int(i))
+                .aovs["indirect"].astype(np.float64) for i in idx]
+
+    refs = references(1)
+    # a perfect method's flicker index against refs is the reference's own noise: a second sequence
+    # of other random numbers against refs measures it times sqrt(2) (independent, equal noise)
+    floor = metrics.flicker_index(references(2), refs) / math.sqrt(2)
     cfg = [("vsgl fis N=32", "vsgl", {"vsgl_count": 32}), ("vsgl fis N=256", "vsgl", {"vsgl_count": 256}),
            ("vsgl modified_fis N=256", "vsgl", {"vsgl_count": 256, "vsgl_sampling": "modified_fis"}),
            ("vsgl two", "vsgl", {"vsgl_sampling": "two"}), ("vpl N=256", "vpl", {"vpl_count": 256}),
@@ -264,8 +279,15 @@ def _flicker(scene, r, spp, frames, quick, log):
                      "relmse": float(np.mean([metrics.relmse(a, b) for a, b in zip(imgs, refs)]))})
         log(f"    {label:28s} flicker {rows[-1]['flicker_index']:.4f}  spikes {rows[-1]['spike_rate']:.4f}")
     ref_flicker = metrics.flicker_index(refs, [np.zeros_like(x) + x.mean() for x in refs])
-    return {"frames": [int(i) for i in idx], "reference_spp": max(16, spp // 4), "rows": rows,
-            "reference_change": ref_flicker}
+    return {"frames": [int(i) for i in idx], "reference_spp": spp_f, "rows": rows,
+            "reference_change": ref_flicker, "noise_floor": floor}
+
+
+def _single_runs(res: dict) -> str:
+    """The header's note on rows timed otherwise than the others (vpl_visibility: one render of
+    seconds, not warmed), from the rows' own `runs`; older results without it say nothing."""
+    odd = [r["label"] for r in res["rows"] if r.get("runs", res["runs"]) != res["runs"]]
+    return f" (one render, not warmed: {', '.join(odd)})" if odd else ""
 
 
 def accuracy_markdown(res: dict) -> str:
@@ -276,8 +298,9 @@ def accuracy_markdown(res: dict) -> str:
              f"{env['date']}. Image {res['resolution']}², RSM {res['rsm_resolution']}² per face. Reference: one-bounce "
              f"path tracing at {res['reference_spp']} spp ({ref['ms'] / 1e3:.1f} s), RMS standard error "
              f"{ref['stderr_rel']:.3%} of the mean. Indirect light only; metrics as defined in EVALUATION.md. Times: "
-             f"median of {res['runs']} warm renders; `device` = the profiled OpenCL stages, `total` includes Embree "
-             "(RSM, G-buffer, shadow and visibility rays). ★ = on the Pareto front of total time and relMSE.", "",
+             f"median of {res['runs']} warm renders{_single_runs(res)}; `device` = the profiled OpenCL stages, `total` "
+             "includes Embree (RSM, G-buffer, shadow and visibility rays). ★ = on the Pareto front of total time and "
+             "relMSE.", "",
              "| configuration | device ms | total ms | relMSE | rmse_rel | energy | spike rate | FLIP |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in res["rows"]:
@@ -292,23 +315,30 @@ def accuracy_markdown(res: dict) -> str:
     if fl:
         lines += ["", f"## Flicker ({len(fl['frames'])} frames of the animation, reference at {fl['reference_spp']} spp)", "",
                   "Flicker index: mean over frames of mean(|ΔI − ΔR|)/m (0 when a method changes exactly as the truth "
-                  "does; the reference's own noise adds to every row). Spike rate and relMSE: averages over the frames.", "",
+                  "does; the reference's own noise adds to every row"
+                  + (f": a perfect method would score {fl['noise_floor']:.4f}, measured with a second reference "
+                     "sequence" if fl.get("noise_floor") is not None else "") +
+                  "). Spike rate and relMSE: averages over the frames.", "",
                   "| method | flicker index | spike rate | relMSE |", "| --- | ---: | ---: | ---: |"]
         for r in fl["rows"]:
             lines.append(f"| {r['label']} | {r['flicker_index']:.4f} | {r['spike_rate']:.4f} | {r['relmse']:.4f} |")
     return "\n".join(lines) + "\n"
 
 
-def accuracy_plot(res: dict, path: str):
-    """Error against device time, log-log, one curve per method family, the Pareto front marked."""
+def require_matplotlib():
+    """RuntimeError saying how to install it unless matplotlib imports (before long work)."""
     try:
         import matplotlib
     except ImportError as e:
         raise RuntimeError("the accuracy plot needs matplotlib: pip install 'vsgl-cl[bench]'") from e
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    from .io import atomic_path
+
+def accuracy_figure(res: dict):
+    """Error against device time, log-log, one curve per method family, the Pareto front marked
+    (a matplotlib figure: write_results saves it beside the table)."""
+    require_matplotlib()
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.8), dpi=110)
     fams = {}
@@ -334,6 +364,5 @@ def accuracy_plot(res: dict, path: str):
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    plt.close(fig)   # out of pyplot's registry; savefig still works
+    return fig

@@ -244,11 +244,14 @@ def _bench(a) -> int:
         _check_flags({"reference_spp": a.spp} if a.spp is not None else {})
         if not os.path.isdir(a.out):
             raise ValueError(f"--out: folder {a.out!r} does not exist")
+        try:   # the plot is written last: fail before the sweep, in one line
+            bench.require_matplotlib()
+        except RuntimeError as e:
+            raise ValueError(str(e)) from None
         res = bench.accuracy_bench(a.scene, quick=a.quick, resolution=a.res, spp=a.spp, frames=a.frames)
         stem = os.path.join(a.out, file_stem(res["scene"]))
         md = bench.accuracy_markdown(res)
-        bench.write_results(stem, res, md)
-        bench.accuracy_plot(res, stem + ".png")
+        bench.write_results(stem, res, md, bench.accuracy_figure(res))
         print(md)
         print(f"wrote {stem}.md, {stem}.json and {stem}.png")
     elif a.bench == "kernels":

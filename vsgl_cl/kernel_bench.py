@@ -1189,8 +1189,10 @@ class Pipeline:
         return run
 
     def mip_bytes(self) -> int:
-        """Bytes the pyramid has to move: level 0 read once, every coarser level written once
-        (mip_reduce sums several levels per launch from private sums and never reads them back)."""
+        """Bytes the pyramid has to move at least: level 0 read once, every coarser level written
+        once. (mip_reduce sums several levels per launch from private sums; each later launch
+        reads its input level again, ~5% more at 128^2, which this count leaves out, so the
+        pyramid's GB/s it gives is that much below what the kernels move.)"""
         rec = 16 * 3 * len(self.lobes)
         n = self.vpls.resolution
         total = n * n + sum((n >> l) ** 2 for l in range(1, int(math.log2(n)) + 1))
@@ -1628,6 +1630,9 @@ def _run(P, pipe, say, t_start, quick):
     # a numpy run lasts ~30 OpenCL launches: each OpenCL slot is ~0.5 s of launches (their mean), so
     # the denominator is not one launch on a noisy machine (single launches read 29-49 ms here)
     ocl_run, ocl_reps = _filling(pipe.shade_runner(gbv, name="opencl"), 0.5, 32)
+    # one untimed numpy run first: the first imports scipy.special and fills numpy's caches (0.3-0.4 s
+    # more, the top of the range); the OpenCL side was warmed by _filling
+    numpy_run()
     nt = interleave({"opencl": ocl_run, "numpy": numpy_run}, P["numpy_runs"], warmup=0)
     cl_d, cl_s = pipe.shade_outputs(gbv)
     numpy_cmp = compare_shading(np_out["v"], (cl_d[sub], cl_s[sub]))
@@ -1757,7 +1762,9 @@ def table(res: dict) -> str:
     best = res["fma_probe_best"]
     L += ["", f"Theoretical peak: {peak}. Best FMA probe: {st['fma_probe']['gflops']:.1f} GFLOP/s "
               f"({best['form']}, VW {best['vw']}, {best['chains']} chains)" +
-          (f" = {pk['fma_probe_vs_peak']:.2f} of the peak" if pk.get("fma_probe_vs_peak") else "") + ".",
+          (f" = {pk['fma_probe_vs_peak']:.2f} of the peak" if pk.get("fma_probe_vs_peak") else "") +
+          (" (above it: the cores ran faster than the clock the device reports, so the peak is a lower bound)"
+           if (pk.get("fma_probe_vs_peak") or 0) > 1 else "") + ".",
           f"Shading: {st['sg_shading']['gflops']:.2f} GFLOP/s at {res['flops']['per_pair']} flops per pixel-VSGL pair "
           f"(both lobes; {res['flops']['per_lobe']} per lobe), counted from the source: the full path, also for the "
           f"pairs where the kernel skips terms that are exactly zero (a lobe underflowed in all VW lanes, a BRDF term "
