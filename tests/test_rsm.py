@@ -136,3 +136,18 @@ def test_rsm_row_zero_is_the_top_of_the_light_image():
     right = pos[:, -1].mean(axis=0) @ t
     assert top > 0 > bottom and right > 0 > left
     assert math.isclose(float(np.abs(pos[..., 1]).max()), 0.0, abs_tol=1e-6)
+
+
+def test_rsms_still_hit_at_the_coordinate_limit():
+    """A closed box whose walls reach scene.COORD_MAX: every RSM texel of the point light inside
+    hits a wall, as at unit size (Embree found 5 of 256 texels of a room scaled by 1e13 and none
+    at 1e14, which the limit keeps out)."""
+    from vsgl_cl.scene import COORD_MAX
+
+    s = COORD_MAX
+    d = scene([{"type": "point", "position": [0.2 * s, -0.1 * s, 0.3 * s], "intensity": [1.0, 1.0, 1.0]}],
+              [closed_box(s)], camera={"position": [0, 0, 0.5 * s], "look_at": [0, 0, 0], "fov_y_deg": 60,
+                                       "resolution": [8, 8]})
+    _, rsms = _rsms(d, 16)
+    assert all((r.material >= 0).all() for r in rsms)
+    np.testing.assert_allclose(_total(rsms), 4 * np.pi * np.ones(3), rtol=1e-5)

@@ -225,6 +225,8 @@ BAD = [
      "lights[1].irradiance[0]:"),
     ("animation-path-over-max", setp(("animation",), ANIM | {"path": [[0, 2, 0], [0, 1e19, 0]]}),
      "animation.path[1][1]:"),
+    ("light-too-bright-for-its-scene", add_light({"type": "point", "position": [0, 1e9, 0], "intensity": [1e20] * 3}),
+     "lights[1].intensity:", "too bright for a scene this large"),
     # --- render
     ("render-not-object", setp(("render",), [128]), "render:"),
     ("render-unknown-key", setp(("render",), {"foo": 1}), "render.foo:"),
@@ -274,33 +276,43 @@ def test_malformed_scene_names_json_path(minimal_scene, tmp_path, mutate, prefix
 
 @pytest.mark.parametrize("light", ["spot", "point", "directional"])
 def test_the_range_limits_render_finite(minimal_scene, light):
-    """A light of the largest intensity (or irradiance) the scene accepts, and for point and spot
-    lights the farthest position, render finite with direct light, VSGLs and VPLs: the limits
-    leave float32 its headroom (at 1e38 the sums overflowed: NaN and Inf left the renderer), and
-    the farthest light still gives its I / d^2 (where d^2 overflows float32, it gave 0)."""
-    from vsgl_cl.scene import COORD_MAX, INTENSITY_MAX
+    """Lights at the limits the scene accepts: as bright as INTENSITY_MAX and FLUX_EXTENT2_MAX
+    allow (the spot in a room scaled by 1e5, the point light COORD_MAX away) render finite with
+    direct light, VSGLs (every sampling) and VPLs: the limits leave float32 its headroom (at an
+    intensity of 1e38 the sums overflowed; at flux x extent^2 = 1.5e42 the moment pyramid did),
+    and the far point light still gives its I / d^2 (where d^2 overflows float32, it gave 0)."""
+    from vsgl_cl.scene import COORD_MAX, FLUX_EXTENT2_MAX, INTENSITY_MAX
 
-    big = [INTENSITY_MAX] * 3
-    minimal_scene["lights"] = [{
-        "spot": {"type": "spot", "position": [0, 2, 0], "look_at": [0, 0, 0], "intensity": big, "cutoff_deg": 60},
-        "point": {"type": "point", "position": [0, COORD_MAX, 0], "intensity": big},
-        "directional": {"type": "directional", "direction": [0.3, -1, 0.2], "irradiance": big}}[light]]
-    if light == "spot":   # a second, far away, beside the bright one
-        minimal_scene["lights"].append({"type": "point", "position": [-COORD_MAX, COORD_MAX, COORD_MAX],
-                                        "intensity": big})
+    s = 1e5 if light == "spot" else 1.0   # large enough that FLUX_EXTENT2_MAX, not INTENSITY_MAX, sets it
+    for o in minimal_scene["objects"]:
+        for k in ("origin", "edge1", "edge2"):
+            o[k] = [s * c for c in o[k]]
+    minimal_scene["camera"].update(position=[0, s, 3 * s])
+    pos = {"spot": [0, 2 * s, 0], "point": [0, COORD_MAX, 0]}.get(light)
+    corners = np.array([[-s, 0, -s], [s, 0, s]] + ([pos] if pos else []), float)
+    ext2 = float(np.sum((corners.max(0) - corners.min(0)) ** 2))
+    if light == "directional":
+        minimal_scene["lights"] = [{"type": "directional", "direction": [0.3, -1, 0.2],
+                                    "irradiance": [min(INTENSITY_MAX, 0.99 * FLUX_EXTENT2_MAX / ext2 ** 2)] * 3}]
+    else:
+        big = min(INTENSITY_MAX, 0.99 * FLUX_EXTENT2_MAX / (4 * np.pi * ext2))
+        minimal_scene["lights"] = [{"type": "point", "position": pos, "intensity": [big] * 3} if light == "point" else
+                                   {"type": "spot", "position": pos, "look_at": [0, 0, 0], "intensity": [big] * 3,
+                                    "cutoff_deg": 60}]
     minimal_scene["render"] = {"rsm_resolution": 16, "vsgl_count": 16}
     with vsgl_cl.Renderer(load_scene(minimal_scene)) as r:
-        for method in ("direct", "vsgl", "vpl"):
+        for method, opts in (("direct", {}), ("vsgl", {"vsgl_sampling": "fis"}), ("vsgl", {"vsgl_sampling": "mip"}),
+                             ("vsgl", {"vsgl_sampling": "two"}), ("vpl", {})):
             with warnings.catch_warnings():
                 warnings.simplefilter("error", RuntimeWarning)   # no overflow on the host either
-                f = r.render(method)
+                f = r.render(method, **opts)
             for k, a in {"image": f.image, **f.aovs}.items():
-                assert np.all(np.isfinite(a)), (method, k)
+                assert np.all(np.isfinite(a)), (method, opts, k)
             if light == "point":   # from straight above, far away: E = I / d^2 on the floor, L = rho_d / pi E
-                np.testing.assert_allclose(f.aovs["direct"].max(), 0.5 / np.pi * INTENSITY_MAX / COORD_MAX ** 2,
+                np.testing.assert_allclose(f.aovs["direct"].max(), 0.5 / np.pi * big / COORD_MAX ** 2,
                                            rtol=1e-3, err_msg=method)
             else:
-                assert f.image.max() > 1e25, method
+                assert f.aovs["direct"].max() > 1e10, method
 
 
 def test_corner_normals_of_any_magnitude_come_out_unit(minimal_scene, tmp_path):

@@ -17,11 +17,16 @@ import numpy as np
 
 ALPHA_MIN = 2.0 ** -31  # GGX alpha floor (VSGL_MATH.md §1.9): alpha^4 stays a normal float32.
 # The range of every coordinate (geometry, camera, lights, animation path) and of every light's
-# intensity or irradiance: the device works in float32, where squared distances must stay finite
-# ((2 sqrt(3) 1e18)^2 < FLT_MAX) and sums of flux over texels, lights and lobes need headroom
-# below FLT_MAX = 3.4e38 (measured: 1e36 renders finite with every method, 1e38 overflows).
-COORD_MAX = 1e18
+# intensity or irradiance. Coordinates: Embree found no RSM hits in a room scaled by 1e13-1e14
+# (all of them at 1e12; measured), so 1e10 leaves it two decades. Intensities: the device sums
+# flux in float32, which needs headroom below FLT_MAX = 3.4e38 (measured: 1e36 renders finite with
+# every method, 1e38 overflows). And the moment pyramid sums flux x squared distance (Q, §3.1;
+# with grazing footprints up to ~1e4 times more), so a light's flux times the squared extent of
+# the scene and its lights is bounded too (FLUX_EXTENT2_MAX): 1.5e38 still rendered, 1.5e42
+# overflowed Q and VSGL generation failed with "variance: must be finite" (measured).
+COORD_MAX = 1e10
 INTENSITY_MAX = 1e30
+FLUX_EXTENT2_MAX = 1e34
 
 METHODS = ("direct", "vsgl", "vpl", "vpl_visibility", "reference")
 SAMPLING_MODES = ("mip", "fis", "modified_fis", "two")
@@ -529,6 +534,7 @@ def _parse(d, base, source) -> Scene:
     tris, norms, mats = _objects(d["objects"], mat_index, base)
     render = validate_options(d.get("render", {}), "render")
     anim = _animation(d["animation"], lights) if "animation" in d else None
+    _check_flux_range(lights, tris, anim)
     return Scene(name=name, camera=camera, materials=materials, lights=lights,
                  triangles=tris, normals=norms, tri_material=mats, render=render,
                  animation=anim, source=source)
@@ -685,6 +691,26 @@ def _transform(t, p, tris, normals):
     if normals is not None:   # the inverse transpose of the linear part, diag(1/s), times min |s|:
         normals = (normals * (np.min(np.abs(s)) / s)) @ rot.T   # the same directions, no overflow
     return tris, normals
+
+
+def _check_flux_range(lights, tris, anim):
+    """SceneError naming the light whose flux times the squared extent of the scene (geometry,
+    light positions, animation path) passes FLUX_EXTENT2_MAX: flux 4 pi I for a point or spot
+    light, E times the extent^2 for a directional one (its map covers the scene)."""
+    pts = [tris.reshape(-1, 3)] + [L.position[None] for L in lights if L.kind != "directional"]
+    if anim is not None:
+        pts.append(anim.path)
+    p = np.concatenate(pts)
+    ext2 = float(np.sum((p.max(axis=0) - p.min(axis=0)) ** 2))
+    for i, L in enumerate(lights):
+        if L.kind == "directional":
+            field, flux = "irradiance", float(np.max(L.irradiance)) * ext2
+        else:
+            field, flux = "intensity", 4 * math.pi * float(np.max(L.intensity))
+        if flux * ext2 > FLUX_EXTENT2_MAX:
+            _fail(f"lights[{i}].{field}", f"too bright for a scene this large: its flux times the squared extent "
+                  f"of the scene is {flux * ext2:.3g}, more than the {FLUX_EXTENT2_MAX:g} the float32 moment "
+                  "pyramid can sum")
 
 
 def _animation(a, lights):
