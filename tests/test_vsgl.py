@@ -260,3 +260,41 @@ def test_shade_points_rejects_bad_input():
         VSGLSet(np.zeros((1, 3)), np.ones(1), Lobe(vs.diffuse.axis, np.array([np.nan]), vs.diffuse.intensity), vs.specular)
     with pytest.raises(ValueError, match="mean"):
         VSGLSet(np.zeros((1, 2)), np.ones(1), vs.diffuse, vs.specular)
+
+
+@pytest.mark.parametrize("height", [10.0, 3000.0])
+def test_variance_of_a_far_lights_vsgls(height):
+    """A spot `height` above a 2 x 2 quad, its cone just covering it: the VSGL variances (per axis,
+    with the A_p/12 footprint floor) equal the float64 moments of the RSM whatever the distance.
+    With the moments taken about the light the float32 sums cancelled: at 3000 the one-VSGL
+    ('two') variance came out 0 and the 4 x 4 'mip' VSGLs' 0 (VSGL_MATH.md §3.5); taken about the
+    texels' flux-weighted mean (raycast._centred) they agree to 1e-3."""
+    import math
+
+    from vsgl_cl import raycast
+
+    c = math.degrees(math.atan(1.2 / height))
+    d = {"format": 1, "materials": {"w": {"diffuse": [0.8, 0.6, 0.4]}},
+         "camera": {"position": [0, 3, 0.001], "look_at": [0, 0, 0], "up": [0, 0, -1], "fov_y_deg": 70,
+                    "resolution": [8, 8]},
+         "lights": [{"type": "spot", "position": [0, height, 0], "look_at": [0, 0, 0], "intensity": [3, 3, 3],
+                     "cutoff_deg": c, "beam_deg": c}],
+         "objects": [{"type": "quad", "origin": [-1, 0, -1], "edge1": [0, 0, 2], "edge2": [2, 0, 0], "material": "w"}]}
+    n = 64
+
+    def f64_var(rsm, sl=np.s_[:, :]):
+        w = rsm.flux_diffuse[sl].astype(np.float64).sum(-1).ravel()
+        y = rsm.position[sl].astype(np.float64).reshape(-1, 3)
+        mu = (w[:, None] * y).sum(0) / w.sum()
+        return 0.5 * (w * (((y - mu) ** 2).sum(1) + rsm.footprint[sl].astype(np.float64).ravel() / 6)).sum() / w.sum()
+
+    with vsgl_cl.Renderer(d, rsm_resolution=n) as r:
+        rsm, = raycast.render_rsms(r.scene, n, r.tracer)
+        vp = pyramid.upload_vpls(r.runtime, r.scene, [rsm])
+        pyr = pyramid.build_pyramid(r.runtime, vp)
+        two = generate.read_vsgls(r.runtime, *generate.generate(r.runtime, pyr, vp, "two", 1), r.tracer.origin)
+        mip = generate.read_vsgls(r.runtime, *generate.generate(r.runtime, pyr, vp, "mip", 16), r.tracer.origin)
+    b = n // 4
+    want = [f64_var(rsm, np.s_[i // 4 * b:(i // 4 + 1) * b, i % 4 * b:(i % 4 + 1) * b]) for i in range(16)]
+    np.testing.assert_allclose(two.variance[0], f64_var(rsm), rtol=1e-3)
+    np.testing.assert_allclose(np.sort(mip.variance), np.sort(want), rtol=1e-3)

@@ -11,7 +11,7 @@ import math
 import os
 import threading
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from embreex import rtcore_scene
@@ -60,8 +60,8 @@ class RSM:
     roughness: np.ndarray   # (N, N) perceptual roughness of the texel's material
     material: np.ndarray    # (N, N) int32, -1 where the ray missed
     footprint: np.ndarray   # (N, N) world area A_p of the texel on the surface (§2.2), 0 if empty
-    moment_origin: np.ndarray  # (3,) float64 local origin of the moments (§3.5): the light or map
-                               # centre, relative to frame_origin
+    moment_origin: np.ndarray  # (3,) float64 local origin of the moments (§3.5), relative to
+                               # frame_origin: the flux-weighted mean of the light's texels (_centred)
     frame_origin: np.ndarray = None  # (3,) float64
 
     @property
@@ -563,18 +563,41 @@ def render_rsms(scene: Scene, resolution: int, tracer: Tracer) -> list[RSM]:
     """Every light's RSM faces: one per spot or directional light, six per point light."""
     out = []
     for i, light in enumerate(scene.lights):
+        faces = []
         if isinstance(light, SpotLight):
             dw, weight, d = _spot_texels(tuple(light.direction), light.cutoff_deg, light.beam_deg, resolution)
-            out.append(_trace_rsm(scene, tracer, i, 0, "perspective", np.broadcast_to(light.position, d.shape),
-                                  d, light.intensity, weight, dw, light.position))
+            faces.append(_trace_rsm(scene, tracer, i, 0, "perspective", np.broadcast_to(light.position, d.shape),
+                                    d, light.intensity, weight, dw, light.position))
         elif isinstance(light, PointLight):
             for f, (a, r, u) in enumerate(CUBE_FACES):
                 _, dw, d = _perspective_texels(np.array(a, float), np.array(r, float), np.array(u, float), 1.0, resolution)
-                out.append(_trace_rsm(scene, tracer, i, f, "cube", np.broadcast_to(light.position, d.shape),
-                                      d, light.intensity, dw, dw, light.position))
+                faces.append(_trace_rsm(scene, tracer, i, f, "cube", np.broadcast_to(light.position, d.shape),
+                                        d, light.intensity, dw, dw, light.position))
         elif isinstance(light, DirectionalLight):
-            out.append(_directional_rsm(scene, tracer, i, light, resolution))
+            faces.append(_directional_rsm(scene, tracer, i, light, resolution))
+        out += _centred(faces)
     return out
+
+
+def _centred(faces: list[RSM]) -> list[RSM]:
+    """One light's faces with their shared moment origin (VSGL_MATH.md §3.5) moved from the light
+    (or map centre) to the flux-weighted mean of their texels, in float64 from at most ~1024 texels a
+    face (~10 us): the pyramid's float32 second moments about the light lost the variance to
+    cancellation for a light far from what it lights (a spot 3000 above a 2 x 2 quad gave its
+    VSGLs variance 0; measured). Any point among the texels does; a light that lights nothing
+    keeps its own position. Shared by the faces, whose sums generate_two adds."""
+    def mean(step):
+        w = [f.flux[::step, ::step].astype(np.float64).sum(-1).reshape(-1) for f in faces]
+        tot = sum(x.sum() for x in w)
+        if not tot > 0:
+            return None
+        return sum(x @ f.position[::step, ::step].astype(np.float64).reshape(-1, 3) for x, f in zip(w, faces)) / tot
+
+    step = max(1, faces[0].resolution // 32)
+    c = mean(step)
+    if c is None and step > 1:   # lit texels between the sampled ones only
+        c = mean(1)
+    return faces if c is None else [replace(f, moment_origin=c) for f in faces]
 
 
 def directional_frame(scene: Scene, light: DirectionalLight):
