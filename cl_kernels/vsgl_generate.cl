@@ -75,10 +75,10 @@ INLINE void write_vsgl(moments r, float3 origin, float scale, int parts, __globa
         q += lobe_slot(r, lobe, 0).w;
         y += lobe_slot(r, lobe, 2).xyz;
     }
-    float inv = 1.0f / pm_max(w, FLT_MIN);
-    float3 mu = y * inv;
-    float var = pm_max(0.5f * (q * inv - dot(mu, mu)), 0.0f);
-    out[0] = (float4)(origin + mu, w > 0.0f ? var : 0.0f);
+    /* divisions, not a reciprocal: 1/w overflows for w below 2^-128, y/w and q/w do not (|y| <= w |y_max|) */
+    float3 mu = w > 0.0f ? y / w : (float3)(0.0f);
+    float var = w > 0.0f ? pm_max(0.5f * (q / w - dot(mu, mu)), 0.0f) : 0.0f;
+    out[0] = (float4)(origin + mu, var);
     float3 zero = (float3)(0.0f);
     write_lobe(lobe_slot(r, LOBE_DIFFUSE, 1).xyz, (parts & PART_DIFFUSE) ? lobe_slot(r, LOBE_DIFFUSE, 0).xyz : zero,
                scale, out + 1);
@@ -179,7 +179,8 @@ __kernel void generate_fis(int count, int mode, int levels, int nfaces, int face
     int n0 = 1 << top;
     float w0 = moment_weight(load_moments(pyr, base + py * n0 + px), parts);
     if (mode == 0) {
-        lev = 0.5f * log2(total * inv_n / pm_max(w0, FLT_MIN)) + FIS_LEVEL_BIAS;
+        /* a division, not FLT_MIN-guarded: a dim light's level-0 weights are subnormal */
+        lev = w0 > 0.0f ? 0.5f * log2(total * inv_n / w0) + FIS_LEVEL_BIAS : (float)top;
     } else {
         /* F(l) = weight inside the level-l kernel / total; find F(l) <= 1/N < F(l+1) (§4.3) */
         float fl = w0 / total;
@@ -201,8 +202,10 @@ __kernel void generate_fis(int count, int mode, int levels, int nfaces, int face
     int n_0 = n0 >> l0, n_1 = n0 >> l1;
     moments a = load_moments(pyr, base + level_offsets[l0] + (py >> l0) * n_0 + (px >> l0));
     moments b = load_moments(pyr, base + level_offsets[l1] + (py >> l1) * n_1 + (px >> l1));
-    /* per-texel averages (sum / 4^l) so the two levels lerp on one scale */
-    moments m = mix_moments(a, b, (1.0f - t) / (float)(1 << (2 * l0)), t / (float)(1 << (2 * l1)));
+    /* the two levels lerped on level l0's scale (a sum over one level-l0 texel; b's over four of them
+       counts 1/4): only ratios of m enter the VSGL. Per-texel averages (sum / 4^l) pushed a dim
+       light's weights into subnormals, and the FLT_MIN guards then moved means and lost flux. */
+    moments m = mix_moments(a, b, 1.0f - t, t / (float)(1 << (2 * (l1 - l0))));
     float wm = moment_weight(m, parts);
-    write_vsgl(m, origins[face].xyz, total * inv_n / pm_max(wm, FLT_MIN), parts, o);
+    write_vsgl(m, origins[face].xyz, wm > 0.0f ? total * inv_n / wm : 0.0f, parts, o);
 }

@@ -298,3 +298,24 @@ def test_variance_of_a_far_lights_vsgls(height):
     want = [f64_var(rsm, np.s_[i // 4 * b:(i // 4 + 1) * b, i % 4 * b:(i % 4 + 1) * b]) for i in range(16)]
     np.testing.assert_allclose(two.variance[0], f64_var(rsm), rtol=1e-3)
     np.testing.assert_allclose(np.sort(mip.variance), np.sort(want), rtol=1e-3)
+
+
+@pytest.mark.parametrize("sampling", ["fis", "modified_fis", "mip"])
+def test_a_dim_lights_vsgls_are_a_bright_ones_scaled(sampling):
+    """VSGLs of a light of intensity 1e-36 (every RSM flux still a normal float32) are those of
+    the same light at 3, their flux scaled by 1e-36 / 3: FIS averaged the two lerped levels per
+    texel (sum / 4^l), which pushed the weights into subnormals where FLT_MIN guards moved the
+    means by up to 1.3 in a room 2 wide and kept 56% of the flux."""
+    from scenes_util import closed_box, scene
+
+    def vsgls(intensity):
+        d = scene([{"type": "spot", "position": [0.2, 0.9, 0.1], "look_at": [0, -1, 0], "intensity": [intensity] * 3,
+                    "cutoff_deg": 60}], [closed_box(1.0)],
+                  camera={"position": [0, 0, 0.9], "look_at": [0, 0, 0], "fov_y_deg": 80, "resolution": [8, 8]})
+        with vsgl_cl.Renderer(d, rsm_resolution=32, vsgl_sampling=sampling, vsgl_count=16) as r:
+            return r.render("vsgl").vsgls
+
+    a, b = vsgls(3.0), vsgls(1e-36)
+    np.testing.assert_allclose(b.flux.sum() / a.flux.sum(), 1e-36 / 3, rtol=1e-5)
+    np.testing.assert_allclose(b.mean, a.mean, atol=1e-5)
+    np.testing.assert_allclose(b.variance, a.variance, rtol=1e-4, atol=1e-9)
