@@ -8,8 +8,8 @@ import os
 import re
 import sys
 
-from .scene import (DIFFUSE_EMISSIONS, DIFFUSE_METHODS, GLOSSY_METHODS, REFERENCE_STRATEGIES, SAMPLING_MODES,
-                    SceneError, validate_options)
+from .scene import (DIFFUSE_EMISSIONS, DIFFUSE_METHODS, GLOSSY_METHODS, REFERENCE_STRATEGIES, RESOLUTION_MAX,
+                    SAMPLING_MODES, SceneError, validate_options)
 
 # render option -> the command-line flag that sets it (so errors name what the user typed)
 _FLAGS = {"rsm_resolution": "--rsm", "vsgl_count": "--vsgls", "vsgl_sampling": "--sampling",
@@ -29,7 +29,7 @@ class _UsageError(Exception):
 
 
 def _resolution(v):
-    """'N' (square) or 'WxH', each 1..8192 as in SCENE_FORMAT.md's camera.resolution."""
+    """'N' (square) or 'WxH', each 1..RESOLUTION_MAX as in SCENE_FORMAT.md's camera.resolution."""
     parts = str(v).lower().split("x")
     try:
         w, h = (int(parts[0]), int(parts[0])) if len(parts) == 1 else (int(parts[0]), int(parts[1]))
@@ -37,8 +37,8 @@ def _resolution(v):
             raise ValueError
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be N or WxH, got {v!r}") from None
-    if not (1 <= w <= 8192 and 1 <= h <= 8192):
-        raise argparse.ArgumentTypeError(f"width and height must be 1..8192, got {v!r}")
+    if not (1 <= w <= RESOLUTION_MAX and 1 <= h <= RESOLUTION_MAX):
+        raise argparse.ArgumentTypeError(f"width and height must be 1..{RESOLUTION_MAX}, got {v!r}")
     return w, h
 
 
@@ -53,10 +53,10 @@ def _positive(v):
 
 
 def _side(v):
-    """An image side: 1..8192, as camera.resolution."""
+    """An image side: 1..RESOLUTION_MAX, as camera.resolution."""
     n = _positive(v)
-    if n > 8192:
-        raise argparse.ArgumentTypeError(f"must be 1..8192, got {v!r}")
+    if n > RESOLUTION_MAX:
+        raise argparse.ArgumentTypeError(f"must be 1..{RESOLUTION_MAX}, got {v!r}")
     return n
 
 

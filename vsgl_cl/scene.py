@@ -27,6 +27,7 @@ ALPHA_MIN = 2.0 ** -31  # GGX alpha floor (VSGL_MATH.md §1.9): alpha^4 stays a 
 COORD_MAX = 1e10
 INTENSITY_MAX = 1e30
 FLUX_EXTENT2_MAX = 1e34
+RESOLUTION_MAX = 8192   # camera.resolution, each side (and render --resolution, bench accuracy --res)
 
 METHODS = ("direct", "vsgl", "vpl", "vpl_visibility", "reference")
 SAMPLING_MODES = ("mip", "fis", "modified_fis", "two")
@@ -258,9 +259,9 @@ class Scene:
         return replace(self, lights=tuple(lights))
 
     def with_resolution(self, width: int, height: int) -> "Scene":
-        """The scene with its camera's image size changed (render --resolution), each 1..8192
-        as camera.resolution (SceneError naming resolution[0] or [1])."""
-        w, h = _int(width, "resolution[0]", 1, 8192), _int(height, "resolution[1]", 1, 8192)
+        """The scene with its camera's image size changed (render --resolution), each
+        1..RESOLUTION_MAX as camera.resolution (SceneError naming resolution[0] or [1])."""
+        w, h = _int(width, "resolution[0]", 1, RESOLUTION_MAX), _int(height, "resolution[1]", 1, RESOLUTION_MAX)
         return replace(self, camera=replace(self.camera, width=w, height=h))
 
     def animated(self, frame: int) -> "Scene":
@@ -549,8 +550,8 @@ def _camera(c) -> Camera:
     res = c["resolution"]
     if not isinstance(res, (list, tuple)) or len(res) != 2:
         _fail("camera.resolution", f"must be [width, height], got {_describe(res)}")
-    w = _int(res[0], "camera.resolution[0]", 1, 8192)
-    h = _int(res[1], "camera.resolution[1]", 1, 8192)
+    w = _int(res[0], "camera.resolution[0]", 1, RESOLUTION_MAX)
+    h = _int(res[1], "camera.resolution[1]", 1, RESOLUTION_MAX)
     if np.linalg.norm(at - pos) <= 1e-9 * max(1.0, np.linalg.norm(pos)):
         _fail("camera.look_at", "must differ from camera.position")
     fwd = (at - pos) / np.linalg.norm(at - pos)
