@@ -3,13 +3,14 @@
 
    Input, per texel (vsgl_cl/pyramid.py packs it from the Embree RSM), VPL_STRIDE float4:
      (y, A_p) (n_p, alpha) (w_l, separable) (P_d, 0) (P_s, 0)
-   Output, per pyramid texel, MOMENT_STRIDE float4 of *sums* over the texel's block (moments.h):
-     (P_d, Q_d) (D_d, 0) (Y_d, 0) | (P_s, Q_s) (D_s, 0) (Y_s, 0)
-   with weights w_d = P_d.r + P_d.g + P_d.b (and w_s), positions y - o relative to the face's
-   local origin o, Y = w (y - o), Q = w (|y - o|^2 + A_p/6) and D = w r xi (§3.1). A_p/6 is the
-   trace of a square footprint's covariance (2 x A_p/12), so a single texel's VSGL has the
-   per-axis variance A_p/12 of its own patch instead of 0 (the §3.5 floor). Pyramid layout: face
-   f, level l, row y, column x at f * face_stride + level_offset(l) + y * (N >> l) + x. */
+   Output, per pyramid texel, MOMENT_STRIDE float4 (moments.h) over the texel's block:
+     (P_d, M_d) (D_d, w_d) (mu_d, 0) | (P_s, M_s) (D_s, w_s) (mu_s, 0)
+   with weights w_d = P_d.r + P_d.g + P_d.b (and w_s) at level 0, positions y - o relative to the light's
+   local origin o, D = sum w r xi (§3.1), mu the weighted mean of y - o and M the central second
+   moment. A texel's M is w A_p/6, the trace of its square footprint's covariance (2 x A_p/12), so
+   a single texel's VSGL has the per-axis variance A_p/12 of its own patch instead of 0 (the §3.5
+   floor). Pyramid layout: face f, level l, row y, column x at
+   f * face_stride + level_offset(l) + y * (N >> l) + x. */
 #include "common.h"
 #include "sg.h"
 #include "moments.h"
@@ -98,55 +99,47 @@ __kernel void rsm_moments(int texels_per_face, int face_stride, __global const f
         float area = v[0].w;
         float3 pd = v[3].xyz, ps = v[4].xyz;
         float wd = pd.x + pd.y + pd.z, ws = ps.x + ps.y + ps.z;
-        float q = dot(y, y) + area * (1.0f / 6.0f);
+        float q = area * (1.0f / 6.0f);
 #if HAVE_DIFFUSE_LOBES
         o[DIFFUSE_BASE] = (float4)(pd, wd * q);
-        o[DIFFUSE_BASE + 1] = (float4)(wd * SG_LAMBERT_AXIS_LENGTH * n, 0.0f);
-        o[DIFFUSE_BASE + 2] = (float4)(wd * y, 0.0f);
+        o[DIFFUSE_BASE + 1] = (float4)(wd * SG_LAMBERT_AXIS_LENGTH * n, wd);
+        o[DIFFUSE_BASE + 2] = (float4)(y, 0.0f);
 #endif
 #if HAVE_SPECULAR_LOBES
         o[SPECULAR_BASE] = (float4)(ps, ws * q);
-        o[SPECULAR_BASE + 1] = (float4)(ws * rs[j] * (float3)(ax[j], ay[j], az[j]), 0.0f);
-        o[SPECULAR_BASE + 2] = (float4)(ws * y, 0.0f);
+        o[SPECULAR_BASE + 1] = (float4)(ws * rs[j] * (float3)(ax[j], ay[j], az[j]), ws);
+        o[SPECULAR_BASE + 2] = (float4)(y, 0.0f);
 #endif
     }
 }
 
-/* The reduction (§3.2: sums stay linear, so a level-l texel is the sum of its 2x2 children).
-   One launch reduces `depth` (1-4) levels: each work-item sums the 2^depth x 2^depth block of
-   level l under its level-(l + depth) texel and writes every level in between from private
-   sums, so intermediate levels are never read back and the small top levels cost no launches
-   of their own. The float32 sums keep the pairwise tree of one level per launch,
-   (a0 + a1) + (b0 + b1) at every level (bit-identical). A helper does one float4, component k,
-   of the records: p and the o's point at component k; rp, r1.. are row strides in float4.
-   Reads (level l) and writes (levels l+1..) never overlap: restrict. */
+/* The reduction (§3.2, §3.5): a level-l texel is the Chan merge (moments.h) of its 2x2 children,
+   in the order (0, 0) (0, 1) (1, 0) (1, 1). One launch reduces `depth` (1-4) levels: each
+   work-item merges the 2^depth x 2^depth block of level l under its level-(l + depth) texel and
+   writes every level in between from private blocks, so intermediate levels are never read back
+   and the small top levels cost no launches of their own; every level is the same as with one
+   level per launch, bit for bit. A helper does whole records (all lobe kinds in lanes, moments.h):
+   p and the o's point at them; rp, r1.. are row strides in float4. Reads (level l) and writes
+   (levels l+1..) never overlap: restrict. */
 #define S MOMENT_STRIDE
 #define IN __global const float4 *restrict
 #define OUT __global float4 *restrict
-INLINE float4 mip1(IN p, int rp, OUT o1) {
-    float4 s = (p[0] + p[S]) + (p[rp] + p[rp + S]);
-    *o1 = s;
-    return s;
+INLINE mrec mip1(IN p, int rp, OUT o1) {
+    return store_rec(o1, merge4(load_rec(p), load_rec(p + S), load_rec(p + rp), load_rec(p + rp + S)));
 }
-INLINE float4 mip2(IN p, int rp, OUT o1, int r1, OUT o2) {
-    float4 s = (mip1(p, rp, o1) + mip1(p + 2 * S, rp, o1 + S)) +
-               (mip1(p + 2 * rp, rp, o1 + r1) + mip1(p + 2 * (rp + S), rp, o1 + r1 + S));
-    *o2 = s;
-    return s;
+INLINE mrec mip2(IN p, int rp, OUT o1, int r1, OUT o2) {
+    return store_rec(o2, merge4(mip1(p, rp, o1), mip1(p + 2 * S, rp, o1 + S),
+                                mip1(p + 2 * rp, rp, o1 + r1), mip1(p + 2 * (rp + S), rp, o1 + r1 + S)));
 }
-INLINE float4 mip3(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3) {
-    float4 s = (mip2(p, rp, o1, r1, o2) + mip2(p + 4 * S, rp, o1 + 2 * S, r1, o2 + S)) +
-               (mip2(p + 4 * rp, rp, o1 + 2 * r1, r1, o2 + r2) +
-                mip2(p + 4 * (rp + S), rp, o1 + 2 * (r1 + S), r1, o2 + r2 + S));
-    *o3 = s;
-    return s;
+INLINE mrec mip3(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3) {
+    return store_rec(o3, merge4(mip2(p, rp, o1, r1, o2), mip2(p + 4 * S, rp, o1 + 2 * S, r1, o2 + S),
+                                mip2(p + 4 * rp, rp, o1 + 2 * r1, r1, o2 + r2),
+                                mip2(p + 4 * (rp + S), rp, o1 + 2 * (r1 + S), r1, o2 + r2 + S)));
 }
-INLINE float4 mip4(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3, int r3, OUT o4) {
-    float4 s = (mip3(p, rp, o1, r1, o2, r2, o3) + mip3(p + 8 * S, rp, o1 + 4 * S, r1, o2 + 2 * S, r2, o3 + S)) +
-               (mip3(p + 8 * rp, rp, o1 + 4 * r1, r1, o2 + 2 * r2, r2, o3 + r3) +
-                mip3(p + 8 * (rp + S), rp, o1 + 4 * (r1 + S), r1, o2 + 2 * (r2 + S), r2, o3 + r3 + S));
-    *o4 = s;
-    return s;
+INLINE mrec mip4(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3, int r3, OUT o4) {
+    return store_rec(o4, merge4(mip3(p, rp, o1, r1, o2, r2, o3), mip3(p + 8 * S, rp, o1 + 4 * S, r1, o2 + 2 * S, r2, o3 + S),
+                                mip3(p + 8 * rp, rp, o1 + 4 * r1, r1, o2 + 2 * r2, r2, o3 + r3),
+                                mip3(p + 8 * (rp + S), rp, o1 + 4 * (r1 + S), r1, o2 + 2 * (r2 + S), r2, o3 + r3 + S)));
 }
 
 /* Levels l+1 .. l+depth from level l (n_in texels per side); off0..off4: the first texel of
@@ -169,10 +162,8 @@ void mip_reduce(int n_in, int depth, int lm, int face_stride, int off0, int off1
     OUT o2 = face + S * off2 + (y * r2 + x * S) * (b >> 2);
     OUT o3 = face + S * off3 + (y * r3 + x * S) * (b >> 3);
     OUT o4 = face + S * off4 + (y * (r3 >> 1) + x * S) * (b >> 4);
-    for (int k = 0; k < S; ++k) {
-        if (depth == 1) mip1(p + k, r0, o1 + k);
-        else if (depth == 2) mip2(p + k, r0, o1 + k, r1, o2 + k);
-        else if (depth == 3) mip3(p + k, r0, o1 + k, r1, o2 + k, r2, o3 + k);
-        else mip4(p + k, r0, o1 + k, r1, o2 + k, r2, o3 + k, r3, o4 + k);
-    }
+    if (depth == 1) mip1(p, r0, o1);
+    else if (depth == 2) mip2(p, r0, o1, r1, o2);
+    else if (depth == 3) mip3(p, r0, o1, r1, o2, r2, o3);
+    else mip4(p, r0, o1, r1, o2, r2, o3, r3, o4);
 }

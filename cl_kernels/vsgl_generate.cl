@@ -14,33 +14,29 @@
    value 1 over-blurs and is unconfirmed [U]. */
 #define FIS_LEVEL_BIAS 0.0f
 
-typedef struct { float4 m[MOMENT_STRIDE]; } moments;
+typedef mrec moments;
 
-INLINE moments load_moments(__global const float4 *pyr, int index) {
-    moments r;
-    for (int k = 0; k < MOMENT_STRIDE; ++k) r.m[k] = pyr[MOMENT_STRIDE * index + k];
-    return r;
-}
+INLINE moments load_moments(__global const float4 *pyr, int index) { return load_rec(pyr + MOMENT_STRIDE * index); }
 
+/* sa a + sb b: the moments of the weighted mixture (Chan's merge, §3.5). */
 INLINE moments mix_moments(moments a, moments b, float sa, float sb) {
-    for (int k = 0; k < MOMENT_STRIDE; ++k) a.m[k] = a.m[k] * sa + b.m[k] * sb;
-    return a;
+    return merge4(scale_rec(a, sa), scale_rec(b, sb), zero_rec(), zero_rec());
 }
 
-/* One lobe kind's block of a record, as (P, Q) (D, 0) (Y, 0); zeros if compiled out. */
-INLINE float4 lobe_slot(moments r, int lobe, int k) {
-    if (!lobe_present(lobe)) return (float4)(0.0f);
-    return r.m[lobe_base(lobe) + k];
-}
-
-INLINE float lobe_weight(moments r, int lobe) {
-    float4 p = lobe_slot(r, lobe, 0);
-    return p.x + p.y + p.z;
-}
+INLINE float lobe_weight(moments r, int lobe) { return LV_BLOCK(r.d, lobe).w; }
 
 INLINE float moment_weight(moments r, int parts) {
     return ((parts & PART_DIFFUSE) ? lobe_weight(r, LOBE_DIFFUSE) : 0.0f) +
            ((parts & PART_SPECULAR) ? lobe_weight(r, LOBE_SPECULAR) : 0.0f);
+}
+
+/* One lobe kind's block (P, M) (D, w) (mu, 0), as the first lobe of a record of its own. */
+INLINE moments lobe_record(moments r, int lobe) {
+    moments b = zero_rec();
+    b.pm = LV_FIRST(LV_BLOCK(r.pm, lobe));
+    b.d = LV_FIRST(LV_BLOCK(r.d, lobe));
+    b.mu = LV_FIRST(LV_BLOCK(r.mu, lobe));
+    return b;
 }
 
 /* The same for a record in global memory (the pyramid descent reads only weights). */
@@ -49,10 +45,12 @@ INLINE float texel_weight(__global const float4 *rec, int parts) {
            ((parts & PART_SPECULAR) ? record_weight(rec, LOBE_SPECULAR) : 0.0f);
 }
 
-/* One lobe from its summed direction moment (§3.3): axis, Banerjee sharpness, and the peak
-   intensity c = P / int G so the lobe carries its flux P. A lobe with no weight is switched off. */
-INLINE void write_lobe(float3 dir_moment, float3 flux, float scale, __global float4 *out) {
-    float w = flux.x + flux.y + flux.z;
+/* One lobe from its summed direction moment D and weight w (§3.3): axis, Banerjee sharpness, and
+   the peak intensity c = P / int G so the lobe carries its flux P. A lobe with no weight is
+   switched off. */
+INLINE void write_lobe(float4 dw, float3 flux, float scale, __global float4 *out) {
+    float3 dir_moment = dw.xyz;
+    float w = dw.w;
     /* |D| <= w for real moments; a switched-off lobe (w = 0) must not divide its D by FLT_MIN */
     float3 v = w > 0.0f ? dir_moment / w : (float3)(0.0f);
     float r = length(v);
@@ -63,27 +61,21 @@ INLINE void write_lobe(float3 dir_moment, float3 flux, float scale, __global flo
     out[1] = (float4)(c, 0.0f);
 }
 
-/* A VSGL from (filtered) moment sums (§3.3): mean and per-axis variance (trace / 2) of the
-   position Gaussian from the weights of the lobes in `parts`, positions relative to `origin`
+/* A VSGL from (filtered) moments (§3.3): mean and per-axis variance (trace / 2) of the position
+   Gaussian of the lobes in `parts` (both: their blocks merged), positions relative to `origin`
    (§3.5). `scale` multiplies the flux (1 for mip and two-VSGL, the FIS estimator otherwise). */
 INLINE void write_vsgl(moments r, float3 origin, float scale, int parts, __global float4 *out) {
-    float w = 0.0f, q = 0.0f;
-    float3 y = (float3)(0.0f);
-    for (int lobe = LOBE_DIFFUSE; lobe <= LOBE_SPECULAR; ++lobe) {
-        if (!(parts & (1 << lobe))) continue;
-        w += lobe_weight(r, lobe);
-        q += lobe_slot(r, lobe, 0).w;
-        y += lobe_slot(r, lobe, 2).xyz;
-    }
-    /* divisions, not a reciprocal: 1/w overflows for w below 2^-128, y/w and q/w do not (|y| <= w |y_max|) */
-    float3 mu = w > 0.0f ? y / w : (float3)(0.0f);
-    float var = w > 0.0f ? pm_max(0.5f * (q / w - dot(mu, mu)), 0.0f) : 0.0f;
-    out[0] = (float4)(origin + mu, var);
-    float3 zero = (float3)(0.0f);
-    write_lobe(lobe_slot(r, LOBE_DIFFUSE, 1).xyz, (parts & PART_DIFFUSE) ? lobe_slot(r, LOBE_DIFFUSE, 0).xyz : zero,
-               scale, out + 1);
-    write_lobe(lobe_slot(r, LOBE_SPECULAR, 1).xyz, (parts & PART_SPECULAR) ? lobe_slot(r, LOBE_SPECULAR, 0).xyz : zero,
-               scale, out + 3);
+    moments d = lobe_record(r, LOBE_DIFFUSE), s = lobe_record(r, LOBE_SPECULAR), z = zero_rec();
+    moments m = merge4((parts & PART_DIFFUSE) ? d : z, (parts & PART_SPECULAR) ? s : z, z, z);
+    float4 pm = LV_LO(m.pm), mu = LV_LO(m.mu);
+    float w = LV_LO(m.d).w;
+    /* a division, not a reciprocal: 1/w overflows for w below 2^-128, M/w does not */
+    float var = w > 0.0f ? pm_max(0.5f * (pm.w / w), 0.0f) : 0.0f;
+    out[0] = (float4)(origin + mu.xyz, var);
+    float4 off = (float4)(0.0f);
+    write_lobe((parts & PART_DIFFUSE) ? LV_BLOCK(r.d, LOBE_DIFFUSE) : off, LV_BLOCK(r.pm, LOBE_DIFFUSE).xyz, scale, out + 1);
+    write_lobe((parts & PART_SPECULAR) ? LV_BLOCK(r.d, LOBE_SPECULAR) : off, LV_BLOCK(r.pm, LOBE_SPECULAR).xyz, scale,
+               out + 3);
 }
 
 /* "mip": every texel of one level is a VSGL (§3.2). */
@@ -203,8 +195,8 @@ __kernel void generate_fis(int count, int mode, int levels, int nfaces, int face
     moments a = load_moments(pyr, base + level_offsets[l0] + (py >> l0) * n_0 + (px >> l0));
     moments b = load_moments(pyr, base + level_offsets[l1] + (py >> l1) * n_1 + (px >> l1));
     /* the two levels lerped on level l0's scale (a sum over one level-l0 texel; b's over four of them
-       counts 1/4): only ratios of m enter the VSGL. Per-texel averages (sum / 4^l) pushed a dim
-       light's weights into subnormals, and the FLT_MIN guards then moved means and lost flux. */
+       counts 1/4), merged as a mixture: only ratios of m enter the VSGL. Per-texel averages
+       (sum / 4^l) pushed a dim light's weights into subnormals and lost flux. */
     moments m = mix_moments(a, b, 1.0f - t, t / (float)(1 << (2 * (l1 - l0))));
     float wm = moment_weight(m, parts);
     write_vsgl(m, origins[face].xyz, wm > 0.0f ? total * inv_n / wm : 0.0f, parts, o);

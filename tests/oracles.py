@@ -116,6 +116,21 @@ def reduce_moments(m, level):
     return out
 
 
+def central_moments(m):
+    """Raw moment sums (rsm_moments, reduce_moments) -> the pyramid's form (pyramid.read_level):
+    flux, m2 = q - |pos|^2 / w (central second moment), dir, weight w and mean = pos / w (0 where
+    w = 0, where the device's mean is any finite point)."""
+    out = {}
+    for p in ("diffuse", "specular"):
+        w = m[f"flux_{p}"].sum(-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mean = np.where(w[..., None] > 0, m[f"pos_{p}"] / w[..., None], 0.0)
+            m2 = np.where(w > 0, m[f"q_{p}"] - np.sum(m[f"pos_{p}"] ** 2, -1) / w, 0.0)
+        out.update({f"flux_{p}": m[f"flux_{p}"], f"m2_{p}": m2, f"dir_{p}": m[f"dir_{p}"], f"weight_{p}": w,
+                    f"mean_{p}": mean})
+    return out
+
+
 def vsgl_from_moments(m, origin, parts=("diffuse", "specular")):
     """VSGL parameters from moment sums (§3.3): mean, variance, and per lobe axis, lam, intensity."""
     w = sum(m[f"flux_{p}"].sum(-1) for p in parts)

@@ -1,9 +1,9 @@
-"""The device moment pyramid against a float64 numpy reduction, level by level (VSGL_MATH.md §3.1-3.2)."""
+"""The device moment pyramid against a float64 numpy reduction, level by level (VSGL_MATH.md §3.1-3.2, §3.5)."""
 import numpy as np
 import pytest
 
 from vsgl_cl import pyramid
-from oracles import reduce_moments, rsm_moments
+from oracles import central_moments, reduce_moments, rsm_moments
 from scenes_util import LIGHTS, glossy_room, pipeline
 
 
@@ -15,13 +15,24 @@ def test_pyramid_matches_float64_reduction_at_every_level(light):
     for level in range(pyr.levels):
         got = pyramid.read_level(r.runtime, pyr, level)
         for f, w0 in enumerate(want0):
-            want = reduce_moments(w0, level)
-            for k, v in want.items():
-                g = got[k][f].astype(np.float64)
-                # float32 per-texel moments (~1e-6 relative; the Banerjee root of sharp specular
-                # lobes ~3e-8 absolute) summed over up to 4^5 texels: 2e-5 of the field's scale.
-                scale = np.abs(want0[f][k]).max() * (1 << 2 * level) + 1e-30
-                np.testing.assert_allclose(g, v, rtol=1e-4, atol=2e-5 * scale, err_msg=f"{k} level {level} face {f}")
+            want = central_moments(reduce_moments(w0, level))
+            for lobe in ("diffuse", "specular"):
+                w = want[f"weight_{lobe}"]
+                for k in ("flux", "dir", "weight"):
+                    g, v = got[f"{k}_{lobe}"][f].astype(np.float64), want[f"{k}_{lobe}"]
+                    # float32 per-texel moments (~1e-6 relative; the Banerjee root of sharp specular
+                    # lobes ~3e-8 absolute) summed over up to 4^5 texels: 2e-5 of the field's scale.
+                    scale = np.abs(central_moments(w0)[f"{k}_{lobe}"]).max() * (1 << 2 * level) + 1e-30
+                    np.testing.assert_allclose(g, v, rtol=1e-4, atol=2e-5 * scale, err_msg=f"{k}_{lobe} {level} {f}")
+                # Chan's merge keeps the mean and the central moment to float32's relative precision
+                # in every texel: no cancellation against |y - o|^2 (sum of raw moments lost 1e-3 here).
+                lit = w > 0
+                g = got[f"mean_{lobe}"][f].astype(np.float64)
+                np.testing.assert_allclose(g[lit], want[f"mean_{lobe}"][lit], rtol=0, atol=2e-6,
+                                           err_msg=f"mean_{lobe} {level} {f}")
+                assert np.isfinite(g).all()
+                g = got[f"m2_{lobe}"][f].astype(np.float64)
+                np.testing.assert_allclose(g, want[f"m2_{lobe}"], rtol=2e-5, atol=0, err_msg=f"m2_{lobe} {level} {f}")
     r.close()
 
 
@@ -55,20 +66,28 @@ def test_moments_are_relative_to_the_light():
 
 
 @pytest.mark.parametrize("light, n", [("point", 2), ("point", 8), ("spot", 16), ("spot", 64)])
-def test_fused_reduction_is_the_level_by_level_float32_sum(light, n):
+def test_fused_reduction_is_the_level_by_level_merge(light, n, monkeypatch):
     """mip_reduce does 1-4 levels per launch (pyramid.reduce_plan) in the order of one level per
-    launch, (a0 + a1) + (b0 + b1) in float32: every level equals that reduction of level 0 bit for bit."""
+    launch: every level equals the one-level-per-launch pyramid bit for bit, and its flux,
+    direction and weight sums are ((c00 + c01) + c10) + c11 of the level below in float32."""
     plan = pyramid.reduce_plan(int(np.log2(n)))
     assert [l for l, _ in plan] == list(np.cumsum([0] + [d for _, d in plan])[:-1]) and all(1 <= d <= 4 for _, d in plan)
     assert sum(d for _, d in plan) == int(np.log2(n))
     r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), n)
-    raw = r.runtime.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, pyr.stride, 4))
-    level = lambda l: raw[:, pyr.offsets[l]: pyr.offsets[l] + (n >> l) ** 2].reshape(pyr.nfaces, n >> l, n >> l, -1)
-    want = level(0)
-    for l in range(1, pyr.levels):
-        want = (want[:, 0::2, 0::2] + want[:, 0::2, 1::2]) + (want[:, 1::2, 0::2] + want[:, 1::2, 1::2])
-        np.testing.assert_array_equal(level(l), want, err_msg=f"level {l}")
-    r.close()
+    try:
+        shape = (pyr.nfaces, pyr.face_stride, pyr.stride, 4)
+        raw = r.runtime.read(pyr.buffer, shape)
+        monkeypatch.setattr(pyramid, "reduce_plan", lambda levels: [(l, 1) for l in range(levels)])
+        single = r.runtime.read(pyramid.build_pyramid(r.runtime, vpls).buffer, shape)
+        np.testing.assert_array_equal(raw.view(np.uint32), single.view(np.uint32))
+        level = lambda l: raw[:, pyr.offsets[l]: pyr.offsets[l] + (n >> l) ** 2].reshape(pyr.nfaces, n >> l, n >> l, -1, 4)
+        linear = lambda a: np.concatenate([a[..., 0::3, :3], a[..., 1::3, :]], axis=-1)   # P, D and w of each block
+        want = linear(level(0))
+        for l in range(1, pyr.levels):
+            want = ((want[:, 0::2, 0::2] + want[:, 0::2, 1::2]) + want[:, 1::2, 0::2]) + want[:, 1::2, 1::2]
+            np.testing.assert_array_equal(linear(level(l)), want, err_msg=f"level {l}")
+    finally:
+        r.close()
 
 
 def _edge_case_vpls(n, faces, seed=3):

@@ -48,9 +48,9 @@ def test_vsgl_from_one_texel_reproduces_its_vpl(roughness, light_dir):
     lit = np.flatnonzero(v.flux.sum(1) > 0)
     assert list(lit) == [5]
     np.testing.assert_allclose(v.mean[5], y, rtol=1e-6)
-    # A single texel's position Gaussian is its own square footprint: per-axis variance A/12.
-    # sigma^2 = (Q/w - |mu|^2)/2 cancels log10(|y|^2 / sigma^2) digits in float32 (§3.5).
-    assert v.variance[5] == pytest.approx(area / 12, rel=4 * 6e-8 * (y @ y) / (area / 12))
+    # A single texel's position Gaussian is its own square footprint: per-axis variance A/12, to
+    # float32's relative precision (central moments, §3.5: raw ones cancelled |y|^2 / sigma^2 = 1e3 ulps).
+    assert v.variance[5] == pytest.approx(area / 12, rel=1e-6)
     np.testing.assert_allclose(v.diffuse.flux[5], pd, rtol=1e-5)
     np.testing.assert_allclose(v.specular.flux[5], ps, rtol=1e-5)
     np.testing.assert_allclose(v.diffuse.axis[5], nrm, atol=1e-6)
@@ -69,16 +69,17 @@ def test_vsgl_from_one_texel_reproduces_its_vpl(roughness, light_dir):
     assert np.all(v.diffuse.intensity[empty] == 0) and np.all(v.specular.intensity[empty] == 0)
 
 
-@pytest.mark.parametrize("light", sorted(LIGHTS))
-@pytest.mark.parametrize("level", [0, 2, 4])
-def test_mip_vsgl_equals_the_vsgl_of_its_block(light, level):
-    """A level-l texel's VSGL equals the VSGL of a float64 reduction of its 4^l texels."""
-    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), 32)
-    count = pyr.nfaces * (32 >> level) ** 2
+@pytest.mark.parametrize("light, level, n", [(light, level, 32) for light in sorted(LIGHTS) for level in (0, 2, 4)] +
+                         [("spot", 0, 512), ("spot", 1, 512)])
+def test_mip_vsgl_equals_the_vsgl_of_its_block(light, level, n):
+    """A level-l texel's VSGL equals the VSGL of a float64 reduction of its 4^l texels. At N = 512
+    a texel's variance A_p/12 is ~1e-7 of |y - o|^2: raw moment sums kept none of its digits."""
+    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), n)
+    count = pyr.nfaces * (n >> level) ** 2
     buf, k = generate.generate(r.runtime, pyr, vpls, "mip", count)
     v = generate.read_vsgls(r.runtime, buf, k, r.tracer.origin)
     assert k == count
-    per_face = (32 >> level) ** 2
+    per_face = (n >> level) ** 2
     for f, rsm in enumerate(rsms):
         reduced = reduce_moments(rsm_moments(rsm), level)
         want = vsgl_from_moments(reduced, rsm.moment_origin + rsm.frame_origin)
@@ -86,10 +87,9 @@ def test_mip_vsgl_equals_the_vsgl_of_its_block(light, level):
         lit = want["diffuse"]["weight"].reshape(-1) + want["specular"]["weight"].reshape(-1) > 0
         assert lit.any()
         np.testing.assert_allclose(v.mean[sl][lit], want["mean"].reshape(-1, 3)[lit], atol=2e-5)
-        # sigma^2 = (Q/w - |mu|^2)/2 relative to the light cancels ~|mu|^2/sigma^2: 4 ulps of |mu|^2.
-        mu_rel = want["mean"].reshape(-1, 3)[lit] - (rsm.moment_origin + rsm.frame_origin)
-        err = np.abs(v.variance[sl][lit] - want["variance"].reshape(-1)[lit])
-        assert np.all(err <= 1e-4 * want["variance"].reshape(-1)[lit] + 4 * 6e-8 * np.sum(mu_rel ** 2, -1))
+        # central moments merged by Chan's formula (§3.5): the variance to float32's relative
+        # precision, however far the block lies from the moment origin (raw sums lost |mu|^2/sigma^2 ulps)
+        np.testing.assert_allclose(v.variance[sl][lit], want["variance"].reshape(-1)[lit], rtol=2e-5, atol=0)
         for lobe in ("diffuse", "specular"):
             got, w = getattr(v, lobe), want[lobe]
             on = lit & (w["weight"].reshape(-1) > 0)
@@ -266,9 +266,9 @@ def test_shade_points_rejects_bad_input():
 def test_variance_of_a_far_lights_vsgls(height):
     """A spot `height` above a 2 x 2 quad, its cone just covering it: the VSGL variances (per axis,
     with the A_p/12 footprint floor) equal the float64 moments of the RSM whatever the distance.
-    With the moments taken about the light the float32 sums cancelled: at 3000 the one-VSGL
-    ('two') variance came out 0 and the 4 x 4 'mip' VSGLs' 0 (VSGL_MATH.md §3.5); taken about the
-    texels' flux-weighted mean (raycast._centred) they agree to 1e-3."""
+    Raw float32 moment sums about the light cancelled: at 3000 the one-VSGL ('two') variance came
+    out 0 and the 4 x 4 'mip' VSGLs' 0 (VSGL_MATH.md §3.5); central moments about the texels'
+    flux-weighted mean (raycast._centred) agree to 1e-4."""
     import math
 
     from vsgl_cl import raycast
@@ -296,8 +296,8 @@ def test_variance_of_a_far_lights_vsgls(height):
         mip = generate.read_vsgls(r.runtime, *generate.generate(r.runtime, pyr, vp, "mip", 16), r.tracer.origin)
     b = n // 4
     want = [f64_var(rsm, np.s_[i // 4 * b:(i // 4 + 1) * b, i % 4 * b:(i % 4 + 1) * b]) for i in range(16)]
-    np.testing.assert_allclose(two.variance[0], f64_var(rsm), rtol=1e-3)
-    np.testing.assert_allclose(np.sort(mip.variance), np.sort(want), rtol=1e-3)
+    np.testing.assert_allclose(two.variance[0], f64_var(rsm), rtol=1e-4)
+    np.testing.assert_allclose(np.sort(mip.variance), np.sort(want), rtol=1e-4)
 
 
 @pytest.mark.parametrize("sampling", ["fis", "modified_fis", "mip"])

@@ -111,7 +111,7 @@ def reduce_plan(levels: int) -> list:
 
 
 def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
-    """Level-0 moments of every texel, then 2x2 sums down to 1x1 (2-4 levels per launch). Only
+    """Level-0 moments of every texel, then 2x2 merges down to 1x1 (2-4 levels per launch). Only
     the lobe kinds in `lobes` get pyramid channels (vsgl_cl.effects)."""
     n, f = vpls.resolution, vpls.nfaces
     defines = {"HAVE_DIFFUSE_LOBES": int("diffuse" in lobes), "HAVE_SPECULAR_LOBES": int("specular" in lobes)}
@@ -133,8 +133,9 @@ def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
 
 
 def read_level(rt, pyr: Pyramid, level: int) -> dict:
-    """The moment sums of one level as a dict of (F, n, n, k) float32 arrays (for tests); lobe
-    kinds without channels read as zeros."""
+    """One level's moments (moments.h) as a dict of (F, n, n, k) float32 arrays (for tests): per lobe
+    kind, flux (RGB sum), m2 (central second moment), dir (weighted direction sum), weight and mean
+    (weighted mean position relative to the moment origin); lobe kinds without channels read as zeros."""
     raw = rt.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, pyr.stride, 4))
     m = pyr.level_size(level)
     a = raw[:, pyr.offsets[level]: pyr.offsets[level] + m * m].reshape(pyr.nfaces, m, m, pyr.stride, 4)
@@ -144,6 +145,6 @@ def read_level(rt, pyr: Pyramid, level: int) -> dict:
             b = a[..., MOMENT_BLOCK * pyr.lobes.index(lobe):, :]
         else:
             b = np.zeros(a.shape[:3] + (MOMENT_BLOCK, 4), np.float32)
-        out.update({f"flux_{lobe}": b[..., 0, :3], f"q_{lobe}": b[..., 0, 3], f"dir_{lobe}": b[..., 1, :3],
-                    f"pos_{lobe}": b[..., 2, :3]})
+        out.update({f"flux_{lobe}": b[..., 0, :3], f"m2_{lobe}": b[..., 0, 3], f"dir_{lobe}": b[..., 1, :3],
+                    f"weight_{lobe}": b[..., 1, 3], f"mean_{lobe}": b[..., 2, :3]})
     return out

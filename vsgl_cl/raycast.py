@@ -582,10 +582,11 @@ def render_rsms(scene: Scene, resolution: int, tracer: Tracer) -> list[RSM]:
 def _centred(faces: list[RSM]) -> list[RSM]:
     """One light's faces with their shared moment origin (VSGL_MATH.md §3.5) moved from the light
     (or map centre) to the flux-weighted mean of their texels, in float64 from at most ~1024 texels a
-    face (~10 us): the pyramid's float32 second moments about the light lost the variance to
-    cancellation for a light far from what it lights (a spot 3000 above a 2 x 2 quad gave its
-    VSGLs variance 0; measured). Any point among the texels does; a light that lights nothing
-    keeps its own position. Shared by the faces, whose sums generate_two adds."""
+    face (~10 us). The pyramid's float32 means are relative to it, so their error is ulps of the
+    texels' distance to it, not of the light's: a spot 3000 above a 2 x 2 quad. (Before the
+    pyramid merged central moments, its raw second moments about the light gave such VSGLs
+    variance 0.) Any point among the texels does; a light that lights nothing keeps its own
+    position. Shared by the faces, which generate_two merges."""
     def mean(step):
         w = [f.flux[::step, ::step].astype(np.float64).sum(-1).reshape(-1) for f in faces]
         tot = sum(x.sum() for x in w)

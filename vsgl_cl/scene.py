@@ -20,10 +20,11 @@ ALPHA_MIN = 2.0 ** -31  # GGX alpha floor (VSGL_MATH.md §1.9): alpha^4 stays a 
 # intensity or irradiance. Coordinates: Embree found no RSM hits in a room scaled by 1e13-1e14
 # (all of them at 1e12; measured), so 1e10 leaves it two decades. Intensities: the device sums
 # flux in float32, which needs headroom below FLT_MAX = 3.4e38 (measured: 1e36 renders finite with
-# every method, 1e38 overflows). And the moment pyramid sums flux x squared distance (Q, §3.1;
-# with grazing footprints up to ~1e4 times more), so a light's flux times the squared extent of
-# the scene and its lights is bounded too (FLUX_EXTENT2_MAX): 1.5e38 still rendered, 1.5e42
-# overflowed Q and VSGL generation failed with "variance: must be finite" (measured).
+# every method, 1e38 overflows). And the moment pyramid's second moments are flux x squared
+# distance (M, §3.1, §3.5; with grazing footprints up to ~1e4 times more), so a light's flux times
+# the squared extent of the scene and its lights is bounded too (FLUX_EXTENT2_MAX): 1.5e38 still
+# rendered, 1.5e42 overflowed them and VSGL generation failed with "variance: must be finite"
+# (measured with raw second moments about the light, which central ones do not exceed).
 COORD_MAX = 1e10
 INTENSITY_MAX = 1e30
 FLUX_EXTENT2_MAX = 1e34
