@@ -103,7 +103,8 @@ INLINE mrec merge4(mrec a, mrec b, mrec c, mrec d) {
     mrec r;
     r.pm = ((a.pm + b.pm) + c.pm) + d.pm;
     r.d = ((a.d + b.d) + c.d) + d.d;
-    r.mu = select(a.mu, y / select((lvec)(1.0f), W, W > 0.0f), W > 0.0f);
+    /* ternaries, not select(): the pip PoCL's built-in select is a library call (PLATFORM_NOTES.md) */
+    r.mu = W > 0.0f ? y / (W > 0.0f ? W : (lvec)(1.0f)) : a.mu;
     lvec ea = a.mu - r.mu, eb = b.mu - r.mu, ec = c.mu - r.mu, ed = d.mu - r.mu;
     lvec e2 = (wa * (ea * ea) + wb * (eb * eb)) + (wc * (ec * ec) + wd * (ed * ed));
     LV_TRACE_TO_W(r.pm, e2);
