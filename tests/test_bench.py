@@ -93,3 +93,28 @@ def test_flicker_references_share_their_random_numbers():
         plain = [r.render("reference", frame=i).aovs["indirect"] for i in (0, 1)]
     np.testing.assert_array_equal(same[0], same[1])
     assert not np.array_equal(plain[0], plain[1])
+
+
+def test_bench_effects_checks_its_input_before_the_sweep(tmp_path, capsys, monkeypatch):
+    """A bad output stem or a bad scene anywhere in the list fails at once, naming it (it failed
+    after the sweep, or after the scenes before it); --device is restored in the caller."""
+    from vsgl_cl import bench
+
+    def sweep(*a, **k):
+        raise AssertionError("the sweep ran")
+    monkeypatch.setattr(bench, "effects_bench", sweep)
+    monkeypatch.setenv("PYOPENCL_CTX", "0")
+    good = SCENE_FILES[SCENE_IDS.index("diffuse_only")]
+    afile = tmp_path / "a-file"
+    afile.write_text("x")
+    (tmp_path / "d.json").mkdir()
+    for args, msg in ((["--out", str(afile / "effects")], "--out: .*is not a folder"),
+                      (["--out", str(tmp_path / "d")], "--out: .*d.json' is a folder"),
+                      ([str(tmp_path / "missing.json"), "--out", str(tmp_path / "e")], "missing.json")):
+        scenes = [good] + [a for a in args if a.endswith("missing.json")]
+        rest = [a for a in args if not a.endswith("missing.json")]
+        assert cli.main(["bench", "effects", *scenes, "--quick", "--device", "1", *rest]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and __import__("re").search(msg, err), err
+        assert os.environ["PYOPENCL_CTX"] == "0"
+    assert sorted(os.listdir(tmp_path)) == ["a-file", "d.json"]

@@ -7,7 +7,7 @@ import pytest
 import pyopencl as cl
 
 import vsgl_cl
-from vsgl_cl import device
+from vsgl_cl import cli, device
 from vsgl_cl.device import DeviceError, Runtime
 
 PROGRAMS = {"direct": [{}, {"HAVE_GLOSSY_RECEIVERS": 0}],
@@ -207,3 +207,64 @@ def test_padded_launches_change_no_pixel():
                     assert ls >= 16 and ls & (ls - 1) == 0 and g % ls == 0 and g >= exact[m][name][0], (name, g, ls)
     for m in ("vsgl", "vpl", "vpl_visibility"):
         assert images[True, m].max() > 0 and np.array_equal(images[True, m], images[False, m]), m
+
+
+@pytest.mark.parametrize("raw, want", [("1", True), ("ON", True), ("Yes", True), (" true ", True), ("0", False),
+                                       ("False", False), ("off", False), ("NO", False), ("", False)])
+def test_flush_subnormals_env_words(monkeypatch, raw, want):
+    """The switch reads any case of 1/0, true/false, yes/no, on/off; "False" used to switch it on."""
+    monkeypatch.setenv("VSGL_FLUSH_SUBNORMALS", raw)
+    assert device._env_bool("VSGL_FLUSH_SUBNORMALS") is (None if raw == "" else want)
+    assert Runtime().flush_subnormals is want
+
+
+@pytest.mark.parametrize("name, raw", [("VSGL_FLUSH_SUBNORMALS", "maybe"), ("VSGL_FLUSH_SUBNORMALS", "2"),
+                                       ("VSGL_VECTOR_WIDTH", "abc"), ("VSGL_VECTOR_WIDTH", "3"),
+                                       ("VSGL_PLAIN_MATH", "16"), ("VSGL_PLAIN_MATH", "1.5")])
+def test_bad_environment_values_name_the_variable(monkeypatch, tmp_path, capsys, name, raw):
+    monkeypatch.setenv(name, raw)
+    with pytest.raises(ValueError, match=f"^{name}: .*{raw!r}"):
+        Runtime()
+    scene = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "scenes", "cornell_glossy.json")
+    assert cli.main(["render", scene, "--resolution", "8", "-o", str(tmp_path / "x.exr")]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {name}: ") and not os.listdir(tmp_path)
+
+
+@pytest.mark.parametrize("kw", [{"vector_width": 4.0}, {"vector_width": True}, {"vector_width": "4"},
+                                {"plain_math": True}, {"plain_math": 3.0}, {"device": 2.5}, {"device": [0]}])
+def test_runtime_arguments_of_the_wrong_type(kw):
+    """A float, bool or string passed the `in` checks and then failed to build (4.0), or built
+    something else (plain_math=True is -DVSGL_PLAIN_MATH=True, which the preprocessor reads as 0)."""
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        Runtime(**kw)
+
+
+def test_device_as_a_platform_index_and_empty_specs(monkeypatch):
+    monkeypatch.delenv("PYOPENCL_CTX", raising=False)
+    rows = vsgl_cl.devices()
+    first = next(r for r in rows if r[0].endswith(":0"))
+    assert Runtime(int(first[0].split(":")[0])).device.name.strip() == first[2]   # as PYOPENCL_CTX=0 would
+    for spec in ("", "  "):   # matched every device, ignoring PYOPENCL_CTX
+        with pytest.raises(DeviceError, match="empty"):
+            device.choose_device(spec)
+
+
+def test_a_name_prefers_the_platform_to_device_names(monkeypatch):
+    """PoCL's device names contain "Intel(R) Xeon(R)", so "intel" picked PoCL (the faster score)
+    over Intel's own runtime; a platform match now wins, device names count when none matches."""
+    class P:
+        def __init__(self, name, version):
+            self.name, self.version = name, version
+
+    class D:
+        def __init__(self, name):
+            self.name, self.type, self.max_compute_units = name, cl.device_type.CPU, 2
+
+    pocl, intel = P("Portable Computing Language", "OpenCL 3.0 PoCL 3.1  Linux"), P("Intel(R) OpenCL", "OpenCL 3.0 LINUX")
+    pairs = [(0, 0, pocl, D("pthread-Intel(R) Xeon(R) Processor")), (1, 0, intel, D("Intel(R) Xeon(R) Processor"))]
+    monkeypatch.setattr(device, "platform_devices", lambda: pairs)
+    monkeypatch.setattr(device, "is_simulator", lambda d: False)
+    assert device.choose_device("intel") is pairs[1][3]
+    assert device.choose_device("pocl") is pairs[0][3]
+    assert device.choose_device("pthread") is pairs[0][3]   # a device name, no platform matches
+    assert device.choose_device("xeon") is pairs[0][3]      # both device names: the best score

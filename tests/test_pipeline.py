@@ -340,3 +340,16 @@ def test_rsms_traced_beside_the_gbuffer_change_nothing(monkeypatch):
             r.render("vsgl")
         monkeypatch.setattr(raycast, "render_rsms", real)
         np.testing.assert_array_equal(r.render("vsgl").aovs["indirect"], par["vsgl"].aovs["indirect"])
+
+
+def test_per_frame_overrides_of_renderer_options_are_refused():
+    """fast_math, flush_subnormals and effects choose the compiled programs and the effects when
+    the Renderer is made: render(fast_math=True) built nothing new, yet frame.options said True."""
+    from scenes_util import LIGHTS, glossy_room
+
+    with vsgl_cl.Renderer(glossy_room(LIGHTS["spot"]), rsm_resolution=8, vsgl_count=4) as r:
+        for k, v in (("fast_math", True), ("flush_subnormals", True), ("effects", "all")):
+            with pytest.raises(ValueError, match=f"^{k}: set it on the Renderer"):
+                r.render("vsgl", **{k: v})
+        f = r.render("vsgl", fast_math=False, effects="auto")   # the Renderer's own values: fine
+        assert f.options["fast_math"] is False and f.options["effects"] == "auto"

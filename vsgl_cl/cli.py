@@ -212,10 +212,22 @@ def _devices(a) -> int:
 
 
 def _bench(a) -> int:
-    from . import bench
-
+    """The bench commands; --device is PYOPENCL_CTX for their Renderers, restored afterwards."""
+    old = os.environ.get("PYOPENCL_CTX")
     if getattr(a, "device", None):
         os.environ["PYOPENCL_CTX"] = a.device
+    try:
+        return _bench_run(a)
+    finally:
+        if old is None:
+            os.environ.pop("PYOPENCL_CTX", None)
+        else:
+            os.environ["PYOPENCL_CTX"] = old
+
+
+def _bench_run(a) -> int:
+    from . import bench
+
     if a.bench == "compare":   # no device: reads JSON files only
         from . import bench_compare
         from .io import atomic_path, check_writable
@@ -230,7 +242,17 @@ def _bench(a) -> int:
                     fh.write(md)
             print(f"wrote {a.output}", file=sys.stderr)
     elif a.bench == "effects":
-        res = bench.effects_bench(a.scenes or None, resolution=32 if a.quick else None, runs=3 if a.quick else 5,
+        from .scene import load_scene
+
+        # bad input fails here, before any work: every scene, and the output stem's folder and files
+        scenes = [load_scene(s) for s in a.scenes] if a.scenes else None
+        d = os.path.dirname(a.out) or "."
+        if os.path.exists(d) and not os.path.isdir(d):
+            raise ValueError(f"--out: {d!r} is not a folder")
+        for p in (a.out + ".json", a.out + ".md"):
+            if os.path.isdir(p):
+                raise ValueError(f"--out: {p!r} is a folder")
+        res = bench.effects_bench(scenes, resolution=32 if a.quick else None, runs=3 if a.quick else 5,
                                   progress=lambda r: print(f"  {r['scene']}: auto {r['auto_ms']:.1f} ms, "
                                                            f"all {r['all_ms']:.1f} ms", flush=True))
         md = bench.effects_markdown(res)

@@ -136,6 +136,8 @@ def choose_device(spec: str | None = None):
         return max(pairs, key=lambda t: _score(t[2], t[3]))[3]
     spec = str(spec).strip()
     listing = "; ".join(f"{pi}:{di} {d.name.strip()} ({p.version.strip()})" for pi, di, p, d in pairs)
+    if not spec:
+        raise DeviceError(f"device: an empty spec matches nothing (available: {listing})")
     m = re.fullmatch(r"(\d+)(?::(\d*))?", spec)
     if m:
         pi, di = int(m.group(1)), int(m.group(2) or 0)
@@ -148,7 +150,10 @@ def choose_device(spec: str | None = None):
         cand = [t for t in pairs if t[3].type & kinds[spec.lower()] and not is_simulator(t[3])]
     else:
         s = spec.lower()
-        cand = [t for t in pairs if s in t[3].name.lower() or s in t[2].name.lower() or s in t[2].version.lower()]
+        # the platform's name or version first: "intel" is Intel's runtime, though PoCL's device
+        # names ("Intel(R) Xeon(R) ...") contain it too; device names when no platform matches
+        cand = [t for t in pairs if s in t[2].name.lower() or s in t[2].version.lower()] or \
+               [t for t in pairs if s in t[3].name.lower()]
     if not cand:
         raise DeviceError(f"device: nothing matches {spec!r} (available: {listing})")
     return max(cand, key=lambda t: _score(t[2], t[3]))[3]
@@ -163,43 +168,79 @@ def describe(device) -> dict:
             "type": cl.device_type.to_string(device.type)}
 
 
+def _is_int(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+def _env_int(name: str, allowed):
+    """The whole number in environment variable `name`, None if unset or empty; ValueError naming
+    the variable unless it is one of `allowed`."""
+    raw = os.environ.get(name, "").strip()
+    if not raw:
+        return None
+    try:
+        v = int(raw)
+    except ValueError:
+        v = None
+    if v not in allowed:
+        raise ValueError(f"{name}: must be one of {', '.join(map(str, allowed))}, got {raw!r}")
+    return v
+
+
+def _env_bool(name: str):
+    """Environment variable `name` as a switch (1/0, true/false, yes/no, on/off, any case), None if
+    unset or empty; ValueError naming the variable for anything else (a typo must not switch it on)."""
+    raw = os.environ.get(name, "").strip().lower()
+    if not raw:
+        return None
+    if raw in ("1", "true", "yes", "on"):
+        return True
+    if raw in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"{name}: must be 1 or 0 (true/false, yes/no, on/off), got {os.environ[name]!r}")
+
+
 class Runtime:
     """A context, a profiling queue and a cache of built programs for one device."""
 
     def __init__(self, device=None, fast_math: bool = False, vector_width: int | None = None,
                  plain_math: int | None = None, flush_subnormals: bool | None = None):
+        if isinstance(device, int) and not isinstance(device, bool):
+            device = str(device)   # a platform index, as in PYOPENCL_CTX
         if device is None or isinstance(device, str):
             device = choose_device(device)
+        elif not isinstance(device, cl.Device):
+            raise ValueError(f"device: a spec string (see `vsgl-cl devices`), a pyopencl.Device or None, got {device!r}")
         self.device = device
         # Pixels per work-item (common.h VW): CPUs need explicit SIMD across pixels
         # (PLATFORM_NOTES.md: ~10x on PoCL); GPUs vectorise across work-items themselves.
         # Measured on the 2-core AVX-512 CI machine, pip PoCL 3.0-rc2, cornell_glossy 64^2 with
         # 256 VSGLs: sg_shading 2394 / 805 / 464 / 347 ms at VW = 1 / 4 / 8 / 16.
-        if vector_width is None and os.environ.get("VSGL_VECTOR_WIDTH"):
-            vector_width = int(os.environ["VSGL_VECTOR_WIDTH"])
+        if vector_width is None:
+            vector_width = _env_int("VSGL_VECTOR_WIDTH", (1, 2, 4, 8, 16))
         # Oclgrind (is_simulator) gets the GPU build, which no PoCL runs by default: VW = 1 and the
         # built-ins (its uninitialised-value check also misreads vloads of private arrays at VW > 1).
         self.simulator = is_simulator(device)
         cpu = bool(device.type & cl.device_type.CPU) and not self.simulator
         if vector_width is None:
             vector_width = 16 if cpu else 1
-        if vector_width not in (1, 2, 4, 8, 16):
-            raise ValueError(f"vector_width: must be 1, 2, 4, 8 or 16, got {vector_width}")
+        if not _is_int(vector_width) or vector_width not in (1, 2, 4, 8, 16):
+            raise ValueError(f"vector_width: must be 1, 2, 4, 8 or 16, got {vector_width!r}")
         self.vw = vector_width
         # Which built-ins the kernels replace by plain arithmetic (cl_kernels/pmath.h bit mask:
         # 1 fmax/fmin/clamp/select, 2 exp, 4 expm1/erf/erfc, 8 sqrt/rsqrt/fabs/any inline). CPUs:
         # all; the pip PoCL 3.0-rc2 runs these built-ins far below its FMA rate or as calls
         # (measured by `vsgl-cl bench kernels`, "What-if"). GPUs: none (their built-ins are
         # hardware or near it, and more accurate).
-        if plain_math is None and os.environ.get("VSGL_PLAIN_MATH"):
-            plain_math = int(os.environ["VSGL_PLAIN_MATH"])
+        if plain_math is None:
+            plain_math = _env_int("VSGL_PLAIN_MATH", range(16))
         if plain_math is None:
             plain_math = 15 if cpu else 0
         # GPU-like devices (and the simulator) get 1-D launches of guarded kernels padded to whole
         # work-groups (run(guarded=True)); CPUs keep exact sizes and a dividing local size.
         self.pad_launches = not cpu
-        if plain_math not in range(16):
-            raise ValueError(f"plain_math: must be a bit mask 0..15 (cl_kernels/pmath.h), got {plain_math}")
+        if not _is_int(plain_math) or plain_math not in range(16):
+            raise ValueError(f"plain_math: must be a bit mask 0..15 (cl_kernels/pmath.h), got {plain_math!r}")
         self.plain_math = plain_math
         # Opt-in flushing of subnormals to zero (-cl-denorms-are-zero; option flush_subnormals, env
         # VSGL_FLUSH_SUBNORMALS=1). On x86 one subnormal lane sends a whole AVX-512 instruction
@@ -209,8 +250,8 @@ class Runtime:
         # PoCL 3.1 and 1.22x on 3.0-rc2 with a bit-identical image. Off by default: it gives up
         # gradual underflow, so results within a few thousand FLT_MIN of 0 lose their relative
         # precision (the stability suite holds the kernels to it; 29 of its cases fail flushed).
-        if flush_subnormals is None and os.environ.get("VSGL_FLUSH_SUBNORMALS"):
-            flush_subnormals = os.environ["VSGL_FLUSH_SUBNORMALS"].strip() not in ("0", "false", "no")
+        if flush_subnormals is None:
+            flush_subnormals = _env_bool("VSGL_FLUSH_SUBNORMALS")
         self.flush_subnormals = bool(flush_subnormals)
         try:
             self.context = cl.Context([device])

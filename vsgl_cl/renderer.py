@@ -15,6 +15,7 @@ from .frame import Frame
 from .scene import DEFAULT_OPTIONS, METHODS, Scene, load_scene, validate_options
 
 IMPLEMENTED_METHODS = ("direct", "vsgl", "vpl", "vpl_visibility", "reference")
+RENDERER_OPTIONS = ("fast_math", "flush_subnormals", "effects")   # fixed when the Renderer is made
 
 
 class Renderer:
@@ -50,9 +51,14 @@ class Renderer:
     def render(self, method: str | None = None, frame: int | None = None, progress: bool = False,
                **overrides) -> Frame:
         """Render one frame. `frame` selects an animation frame (the scene's `animation` block);
-        `progress` shows a progress bar on long work (the path-traced reference)."""
+        `progress` shows a progress bar on long work (the path-traced reference). `overrides` are
+        per-frame options; RENDERER_OPTIONS other than the Renderer's raise ValueError."""
         opts = dict(self.options)
-        opts.update(validate_options(overrides, "", error=ValueError))
+        over = validate_options(overrides, "", error=ValueError)
+        for k in RENDERER_OPTIONS:   # they chose the compiled programs and the effects: a frame cannot change them
+            if k in over and over[k] != self.options[k]:
+                raise ValueError(f"{k}: set it on the Renderer (Renderer(scene, {k}={over[k]!r})), not per frame")
+        opts.update(over)
         if method is not None:
             opts.update(validate_options({"method": method}, "", error=ValueError))
         method = opts["method"]
