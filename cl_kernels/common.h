@@ -64,6 +64,14 @@ INLINE real3 r3_sub(real3 a, real3 b) { return r3(a.x - b.x, a.y - b.y, a.z - b.
 INLINE real3 r3_mul(real3 a, real s) { return r3(a.x * s, a.y * s, a.z * s); }
 INLINE real3 r3_neg(real3 a) { return r3(-a.x, -a.y, -a.z); }
 INLINE real r3_dot(real3 a, real3 b) { return a.x * b.x + a.y * b.y + a.z * b.z; }
+
+/* Is the view (unit v, toward the viewer) in front of the shading normal n? Behind it (an
+   interpolated normal tilted away from the camera) nothing is reflected toward the viewer, as
+   brdf_eval (ggx.h) and the reference have it. Within VIEW_BEHIND_MAX of the horizon the view
+   still counts as in front, where the glossy terms clamp n.v (sg.h SG_WZ_MIN, §7 #11): float32
+   rounding of n.v near 0 then switches nothing off. */
+#define VIEW_BEHIND_MAX 1e-6f
+INLINE rmask view_in_front(real3 n, real3 v) { return r3_dot(n, v) >= -VIEW_BEHIND_MAX; }
 INLINE real3 r3_cross(real3 a, real3 b) {
     return r3(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
 }

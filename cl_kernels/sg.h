@@ -325,8 +325,9 @@ INLINE real3 sg_tangent(real3 n) {
     return r3(1.0f + s * n.x * n.x * a, s * b, -s * n.x);
 }
 
-/* The smallest view cosine used by the glossy terms: grazing or (shading-normal) back-facing views
-   would make 1/(2 wz^2) overflow (§7 #11). */
+/* The smallest view cosine used by the glossy terms: grazing views (and those up to
+   VIEW_BEHIND_MAX behind the normal, common.h; further behind, nothing is shaded) would make
+   1/(2 wz^2) overflow (§7 #11). */
 #define SG_WZ_MIN 1e-6f
 
 INLINE sg_frame sg_make_frame(real3 n, real3 v) {

@@ -84,8 +84,8 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
     int i = get_global_id(0);
     if (i * VW >= npix) return;
     real_material m = load_materials(materials, material, i);
-    real3 x = r3_load(i, npix, position);
-    sg_frame f = sg_make_receiver(r3_load(i, npix, normal), r3_load(i, npix, view), m.alpha, m.separable);
+    real3 x = r3_load(i, npix, position), n = r3_load(i, npix, normal), v = r3_load(i, npix, view);
+    sg_frame f = sg_make_receiver(n, v, m.alpha, m.separable);
     real3 sum_d = r3(0.0f, 0.0f, 0.0f), sum_s = sum_d;
     /* the sums the store keeps (kd, ks >= 0 and, for valid input, finite sums: a lane with both 0,
        a miss among them, stores +0 anyway) */
@@ -113,7 +113,7 @@ __kernel void sg_shade(int npix, int nvsgl, __global const float *position, __gl
     }
     /* Radiance beyond FLT_MAX saturates there (sums of non-negative terms reach +inf at worst,
        never NaN; kd, ks <= 1 and ok keep the product finite). */
-    real ok = pm_select((real)0.0f, (real)1.0f, m.valid);
+    real ok = pm_select((real)0.0f, (real)1.0f, m.valid & view_in_front(n, v));
     r3_store(r3(m.kd.x * pm_min(sum_d.x, FLT_MAX) * ok, m.kd.y * pm_min(sum_d.y, FLT_MAX) * ok,
                 m.kd.z * pm_min(sum_d.z, FLT_MAX) * ok), i, npix, out_diffuse);
 #if HAVE_GLOSSY_RECEIVERS   /* otherwise out_glossy is NULL: the AOV is not allocated */

@@ -54,7 +54,7 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
         }
 #endif
     }
-    real ok = pm_select((real)0.0f, (real)1.0f, m.valid);
+    real ok = pm_select((real)0.0f, (real)1.0f, m.valid & view_in_front(n, wo));
     real3 d = r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok);
     real3 s = r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok);
     if (accumulate) d = r3_add(d, r3_load(i, npix, out_diffuse));

@@ -319,3 +319,51 @@ def test_a_dim_lights_vsgls_are_a_bright_ones_scaled(sampling):
     np.testing.assert_allclose(b.flux.sum() / a.flux.sum(), 1e-36 / 3, rtol=1e-5)
     np.testing.assert_allclose(b.mean, a.mean, atol=1e-5)
     np.testing.assert_allclose(b.variance, a.variance, rtol=1e-4, atol=1e-9)
+
+
+def test_views_behind_the_shading_normal_receive_nothing():
+    """An interpolated normal can face away from a camera that sees its triangle's front: such a
+    view reflects nothing, as brdf_eval and the reference have it (sg_shade gave the full diffuse
+    term and the clamped glossy one). Within 1e-6 of the horizon (common.h VIEW_BEHIND_MAX) the
+    view still counts as in front, with the glossy terms' clamp (§7 #11), so float32 rounding of
+    n.v near 0 switches nothing off."""
+    unit = lambda a: (a / np.linalg.norm(a, axis=1, keepdims=True)).astype(np.float32)
+    vs = VSGLSet(np.array([[0.1, 0.2, 1.0], [-0.3, 0.1, 0.8]], np.float32), np.array([0.01, 0.02], np.float32),
+                 Lobe(unit(np.array([[0, 0, -1.0], [0.2, 0, -1.0]])), np.array([2.3, 5.0], np.float32),
+                      np.ones((2, 3), np.float32)),
+                 Lobe(unit(np.array([[0, 0.1, -1.0], [0, 0, -1.0]])), np.array([40.0, 300.0], np.float32),
+                      np.full((2, 3), 0.5, np.float32)))
+    nz = np.array([-1.0, -0.3, -1e-3, -3e-6, -5e-7, 0.0, 1e-8, 1e-3, 0.5], np.float64)
+    v = np.stack([np.sqrt(1 - nz ** 2), np.zeros_like(nz), nz], 1)
+    x, nrm = np.zeros((len(nz), 3)), np.tile([0.0, 0.0, 1.0], (len(nz), 1))
+    for gm in ("ndf_filtering", "asg"):
+        d, s = sgmath.shade_points(vs, x, nrm, v, [0.8] * 3, [0.5] * 3, 0.3, split=True, glossy_method=gm)
+        behind = nz < -1e-6
+        assert np.all(d[behind] == 0) and np.all(s[behind] == 0), gm
+        assert np.all(d[~behind] > 0) and np.all(s[~behind] > 0) and np.isfinite(s).all(), gm
+        # the diffuse term does not depend on the view
+        np.testing.assert_array_equal(d[~behind], np.broadcast_to(d[-1], d[~behind].shape))
+
+
+def test_pixels_facing_away_from_their_shading_normal_are_dark_in_every_method():
+    """A coarse smooth sphere (an icosahedron with vertex normals): at its silhouette interpolated normals face away from the camera.
+    There direct light, the reference, VSGLs and both VPL gathers all give 0 (VSGLs and VPLs gave
+    up to the full indirect light)."""
+    from vsgl_cl import raycast
+    from scenes_util import scene
+
+    mats = {"white": {"diffuse": [0.7, 0.7, 0.7], "specular": [0.3, 0.3, 0.3], "roughness": 0.4}}
+    d = scene([{"type": "point", "position": [0.0, 1.5, 1.5], "intensity": [3, 3, 3]}],
+              [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5, "subdivisions": 0, "material": "white"},
+               {"type": "quad", "origin": [-2, -0.5, -2], "edge1": [0, 0, 4], "edge2": [4, 0, 0], "material": "white"}],
+              mats, camera={"position": [0, 0.2, 2.0], "look_at": [0, 0, 0], "fov_y_deg": 35, "resolution": [64, 64]})
+    with vsgl_cl.Renderer(d, rsm_resolution=16, vsgl_count=32, vpl_count=64, reference_spp=4) as r:
+        g = raycast.render_gbuffer(r.scene, r.tracer)
+        behind = (np.sum(g.normal.astype(np.float64) * g.view_dir, -1) < -1e-6) & (g.material >= 0)
+        assert behind.sum() >= 10
+        front = (np.sum(g.normal.astype(np.float64) * g.view_dir, -1) > 0.05) & (g.material >= 0)
+        for method in ("vsgl", "vpl", "vpl_visibility", "reference"):
+            f = r.render(method)
+            assert np.all(f.aovs["direct"][behind] == 0), method
+            assert np.all(f.aovs["indirect"][behind] == 0), method
+            assert f.aovs["indirect"][front].max() > 0, method

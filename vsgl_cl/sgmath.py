@@ -194,8 +194,8 @@ def shade_points(vsgls, positions, normals, view_dirs, diffuse, specular, roughn
                  diffuse_emission: str = "clamped_cosine", smith: str = "correlated", split: bool = False):
     """Indirect radiance (N, 3) that `vsgls` (a VSGLSet) send toward `view_dirs` from arbitrary
     points, by the device's own shading kernel (cl_kernels/sg_shading.cl). view_dirs point from
-    the surface toward the viewer; roughness is perceptual. With split=True returns
-    (diffuse part, glossy part)."""
+    the surface toward the viewer (a view more than 1e-6 behind its normal, n.v < -1e-6, receives
+    nothing); roughness is perceptual. With split=True returns (diffuse part, glossy part)."""
     from .generate import VSGLSet
     from .scene import DIFFUSE_EMISSIONS, DIFFUSE_METHODS, GLOSSY_METHODS
     from .shading import shading_defines

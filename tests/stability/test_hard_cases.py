@@ -460,9 +460,10 @@ def test_point_light_limit(sigma_over_d, rtol):
 @pytest.mark.parametrize("rough", [pytest.param(r, id=i) for r, i in ROUGH])
 @pytest.mark.parametrize("methods, smith", METHOD_PARAMS)
 def test_grazing_view(wz, name, rough, methods, smith):
-    """Views almost tangent (§7 #11, #12): n.v = 0, +1e-8, -1e-8 (a back-facing view of a shading
-    normal). The glossy terms clamp w_z >= 1e-6 (sg.h SG_WZ_MIN; 1/(4 w_z^2) stays finite): finite,
-    >= 0, vs the model (with the same documented clamp)."""
+    """Views almost tangent (§7 #11, #12): n.v = 0, +1e-8, -1e-8 (a view just behind a shading
+    normal, inside the 1e-6 band that still counts as in front: common.h VIEW_BEHIND_MAX). The
+    glossy terms clamp w_z >= 1e-6 (sg.h SG_WZ_MIN; 1/(4 w_z^2) stays finite): finite, >= 0, vs
+    the model (with the same documented clamp)."""
     x = np.zeros((4, 3))
     n = np.tile(UP, (4, 1))
     v = np.array([_dir(wz, p) for p in (0.0, 1.0, 2.5, 4.0)])
