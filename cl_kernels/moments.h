@@ -2,10 +2,13 @@
    vsgl_generate.cl. One block of three float4 per lobe kind the scene calls for
    (vsgl_cl.effects): (P, M) (D, w) (mu, 0) = RGB flux sum P, central second moment
    M = sum w |y - mu|^2 (+ the footprints' w A_p/6), weighted direction sum D = sum w r xi, weight
-   sum w (a texel's w = P.r + P.g + P.b) and the weighted mean position mu. The diffuse block
-   comes first; a kind compiled out (HAVE_*_LOBES 0) has no block and reads as zero.
+   sum w and the weighted mean position mu. A texel's w = s (P.r + P.g + P.b), with one power of two
+   s for the pyramid that brings the total weight near 1 (vsgl_cl/pyramid.py weight_scale): only
+   ratios of w, M and D enter a VSGL, and normal weights keep a dim light's means exact (raw flux
+   weights of a 1e-36 W/sr light are subnormal) and a bright, large scene's M far from FLT_MAX.
+   The diffuse block comes first; a kind compiled out (HAVE_*_LOBES 0) has no block and reads as zero.
 
-   Blocks merge with Chan's parallel formula (merge_blocks), not as raw sums: sum w |y|^2 - w |mu|^2
+   Blocks merge with Chan's parallel formula (merge4), not as raw sums: sum w |y|^2 - w |mu|^2
    loses log10(|mu|^2 / sigma^2) digits (§3.5, §7 #9), 6% of a level-0 variance at N = 1024 near
    the light, where A_p/6 is a few ulps of |y - o|^2. */
 #ifndef VSGL_MOMENTS_H
@@ -93,18 +96,35 @@ INLINE mrec scale_rec(mrec r, float s) {
     return r;
 }
 
+/* Weights below W_SMALL (subnormal even after the weight scale: a block with under 1e-20 of the
+   scene's flux) are scaled by W_SCALE, a power of two, before anything divides by them where that
+   matters: fast_math builds divide by a reciprocal estimate, +inf for a subnormal weight (NaN means,
+   measured before the weight scale existed). */
+#define W_SMALL 0x1p-60f
+#define W_SCALE 0x1p64f
+
+INLINE lvec weighted_sum4(lvec wa, lvec wb, lvec wc, lvec wd, lvec a, lvec b, lvec c, lvec d) {
+    return ((wa * a + wb * b) + wc * c) + wd * d;
+}
+
 /* Chan's parallel merge of four records, in the order a, b, c, d (§3.5): flux, M, D and w add, the
    mean is the weighted mean, and M gains sum w_i |mu_i - mu|^2. With no weight the mean is a's,
    finite. Divided by W, not multiplied by 1/W, which overflows for W below 2^-128. */
 INLINE mrec merge4(mrec a, mrec b, mrec c, mrec d) {
     lvec wa = LV_SPLAT_W(a.d), wb = LV_SPLAT_W(b.d), wc = LV_SPLAT_W(c.d), wd = LV_SPLAT_W(d.d);
     lvec W = ((wa + wb) + wc) + wd;
-    lvec y = ((wa * a.mu + wb * b.mu) + wc * c.mu) + wd * d.mu;
+    /* ternaries, not select(): the pip PoCL's built-in select is a library call (PLATFORM_NOTES.md) */
+#ifdef __FAST_RELAXED_MATH__
+    /* only there: IEEE division needs no scaling, which costs mip_reduce 10-25% (measured) */
+    lvec k = W < W_SMALL ? (lvec)(W_SCALE) : (lvec)(1.0f);
+    lvec y = weighted_sum4(k * wa, k * wb, k * wc, k * wd, a.mu, b.mu, c.mu, d.mu), den = k * W;
+#else
+    lvec y = weighted_sum4(wa, wb, wc, wd, a.mu, b.mu, c.mu, d.mu), den = W;
+#endif
     mrec r;
     r.pm = ((a.pm + b.pm) + c.pm) + d.pm;
     r.d = ((a.d + b.d) + c.d) + d.d;
-    /* ternaries, not select(): the pip PoCL's built-in select is a library call (PLATFORM_NOTES.md) */
-    r.mu = W > 0.0f ? y / (W > 0.0f ? W : (lvec)(1.0f)) : a.mu;
+    r.mu = W > 0.0f ? y / (W > 0.0f ? den : (lvec)(1.0f)) : a.mu;
     lvec ea = a.mu - r.mu, eb = b.mu - r.mu, ec = c.mu - r.mu, ed = d.mu - r.mu;
     lvec e2 = (wa * (ea * ea) + wb * (eb * eb)) + (wc * (ec * ec) + wd * (ed * ed));
     LV_TRACE_TO_W(r.pm, e2);

@@ -5,7 +5,7 @@
      (y, A_p) (n_p, alpha) (w_l, separable) (P_d, 0) (P_s, 0)
    Output, per pyramid texel, MOMENT_STRIDE float4 (moments.h) over the texel's block:
      (P_d, M_d) (D_d, w_d) (mu_d, 0) | (P_s, M_s) (D_s, w_s) (mu_s, 0)
-   with weights w_d = P_d.r + P_d.g + P_d.b (and w_s) at level 0, positions y - o relative to the light's
+   with weights w_d = s (P_d.r + P_d.g + P_d.b) (and w_s) at level 0, s = wscale, positions y - o relative to the light's
    local origin o, D = sum w r xi (§3.1), mu the weighted mean of y - o and M the central second
    moment. A texel's M is w A_p/6, the trace of its square footprint's covariance (2 x A_p/12), so
    a single texel's VSGL has the per-axis variance A_p/12 of its own patch instead of 0 (the §3.5
@@ -70,7 +70,7 @@ INLINE void specular_lobe(real3 n, real3 wi, real alpha, real3 *axis, real *lam)
    written per lane. Lanes past the face's last texel compute its copy and store nothing. 1-D:
    global id = f * items + i with items = ceil(texels_per_face / VW), so the host picks the local
    size (device.Runtime.local_size; PoCL's own choice ran one work-group, one core). */
-__kernel void rsm_moments(int texels_per_face, int face_stride, __global const float4 *vpl,
+__kernel void rsm_moments(int texels_per_face, int face_stride, float wscale, __global const float4 *vpl,
                           __global const float4 *origins, __global float4 *pyramid) {
     int items = (texels_per_face + VW - 1) / VW, g = get_global_id(0);
     int f = g / items, t0 = (g - f * items) * VW;
@@ -98,7 +98,7 @@ __kernel void rsm_moments(int texels_per_face, int face_stride, __global const f
         float3 y = v[0].xyz - org, n = v[1].xyz;
         float area = v[0].w;
         float3 pd = v[3].xyz, ps = v[4].xyz;
-        float wd = pd.x + pd.y + pd.z, ws = ps.x + ps.y + ps.z;
+        float wd = wscale * (pd.x + pd.y + pd.z), ws = wscale * (ps.x + ps.y + ps.z);   /* moments.h */
         float q = area * (1.0f / 6.0f);
 #if HAVE_DIFFUSE_LOBES
         o[DIFFUSE_BASE] = (float4)(pd, wd * q);
@@ -145,9 +145,10 @@ INLINE mrec mip4(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3, int r3, O
 /* Levels l+1 .. l+depth from level l (n_in texels per side); off0..off4: the first texel of
    levels l .. l+4 within a face (those past l+depth unused). One work-item per texel (x, y) of
    face f at level l+depth: global id = (f * m + y) * m + x with m = 1 << lm.
-   vec_type_hint(float4): the work-item's own float4 sums are its vector work. Without it Intel's
-   CPU runtime vectorised 16 work-items together, every strided float4 read a gather, and ran the
-   reduction 1.7x slower (0.32 against 0.19 ms at 128^2); PoCL and Oclgrind ignore the hint. */
+   vec_type_hint(float4): the work-item's own vector merges (float8 lanes with both lobe kinds) are
+   its vector work. Without it Intel's CPU runtime vectorised 16 work-items together, every strided
+   float4 read a gather: the raw sums ran 1.7x slower (0.32 against 0.19 ms at 128^2), the merges
+   1.7x too (0.27 against 0.16 ms; a float8 hint 0.16). PoCL and Oclgrind ignore the hint. */
 __kernel __attribute__((vec_type_hint(float4)))
 void mip_reduce(int n_in, int depth, int lm, int face_stride, int off0, int off1, int off2, int off3, int off4,
                 __global float4 *pyramid) {

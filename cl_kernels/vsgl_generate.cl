@@ -39,7 +39,7 @@ INLINE moments lobe_record(moments r, int lobe) {
     return b;
 }
 
-/* The same for a record in global memory (the pyramid descent reads only weights). */
+/* moment_weight of a record in global memory (the pyramid descent reads only weights). */
 INLINE float texel_weight(__global const float4 *rec, int parts) {
     return ((parts & PART_DIFFUSE) ? record_weight(rec, LOBE_DIFFUSE) : 0.0f) +
            ((parts & PART_SPECULAR) ? record_weight(rec, LOBE_SPECULAR) : 0.0f);
@@ -49,8 +49,9 @@ INLINE float texel_weight(__global const float4 *rec, int parts) {
    the peak intensity c = P / int G so the lobe carries its flux P. A lobe with no weight is
    switched off. */
 INLINE void write_lobe(float4 dw, float3 flux, float scale, __global float4 *out) {
-    float3 dir_moment = dw.xyz;
-    float w = dw.w;
+    float k = dw.w < W_SMALL ? W_SCALE : 1.0f;   /* moments.h: no division by a subnormal */
+    float3 dir_moment = k * dw.xyz;
+    float w = k * dw.w;
     /* |D| <= w for real moments; a switched-off lobe (w = 0) must not divide its D by FLT_MIN */
     float3 v = w > 0.0f ? dir_moment / w : (float3)(0.0f);
     float r = length(v);
@@ -68,9 +69,9 @@ INLINE void write_vsgl(moments r, float3 origin, float scale, int parts, __globa
     moments d = lobe_record(r, LOBE_DIFFUSE), s = lobe_record(r, LOBE_SPECULAR), z = zero_rec();
     moments m = merge4((parts & PART_DIFFUSE) ? d : z, (parts & PART_SPECULAR) ? s : z, z, z);
     float4 pm = LV_LO(m.pm), mu = LV_LO(m.mu);
-    float w = LV_LO(m.d).w;
+    float k = LV_LO(m.d).w < W_SMALL ? W_SCALE : 1.0f, w = k * LV_LO(m.d).w;   /* moments.h W_SMALL */
     /* a division, not a reciprocal: 1/w overflows for w below 2^-128, M/w does not */
-    float var = w > 0.0f ? pm_max(0.5f * (pm.w / w), 0.0f) : 0.0f;
+    float var = w > 0.0f ? pm_max(0.5f * ((k * pm.w) / w), 0.0f) : 0.0f;
     out[0] = (float4)(origin + mu.xyz, var);
     float4 off = (float4)(0.0f);
     write_lobe((parts & PART_DIFFUSE) ? LV_BLOCK(r.d, LOBE_DIFFUSE) : off, LV_BLOCK(r.pm, LOBE_DIFFUSE).xyz, scale, out + 1);
@@ -90,7 +91,7 @@ __kernel void generate_mip(int n_level, int face_stride, int off_level, int part
 }
 
 /* "two": one diffuse and one specular VSGL per light, reduced over all of its faces (the
-   poster's variant, §3.4). The faces of a light share one origin, so their sums add. */
+   poster's variant, §3.4). The faces of a light share one origin, so their moments merge. */
 __kernel void generate_two(int face_stride, int off_top, __global const int *light_faces,
                            __global const float4 *pyr, __global const float4 *origins,
                            __global float4 *out) {

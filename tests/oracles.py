@@ -91,8 +91,9 @@ def specular_lobe(n, wi, alpha):
 
 
 def rsm_moments(rsm):
-    """Level-0 moment sums of one RSM face in float64 (§3.1, §3.5): a dict like
-    vsgl_cl.pyramid.read_level, (N, N, k)."""
+    """Level-0 raw moment sums of one RSM face in float64 (§3.1, §3.5), (N, N, k) arrays: flux_, q_
+    (w (|y - o|^2 + A_p/6)), dir_ and pos_ (w (y - o)) per lobe kind; central_moments turns them
+    (or reduce_moments' sums of them) into vsgl_cl.pyramid.read_level's form."""
     y = rsm.position.astype(np.float64) - rsm.moment_origin
     n = rsm.normal.astype(np.float64)
     pd, ps = rsm.flux_diffuse.astype(np.float64), rsm.flux_specular.astype(np.float64)

@@ -24,8 +24,9 @@ def test_pyramid_matches_float64_reduction_at_every_level(light):
                     # lobes ~3e-8 absolute) summed over up to 4^5 texels: 2e-5 of the field's scale.
                     scale = np.abs(central_moments(w0)[f"{k}_{lobe}"]).max() * (1 << 2 * level) + 1e-30
                     np.testing.assert_allclose(g, v, rtol=1e-4, atol=2e-5 * scale, err_msg=f"{k}_{lobe} {level} {f}")
-                # Chan's merge keeps the mean and the central moment to float32's relative precision
-                # in every texel: no cancellation against |y - o|^2 (sum of raw moments lost 1e-3 here).
+                # Chan's merge: no cancellation against |y - o|^2 (raw moment sums lost 1e-3 here).
+                # What is left grows with |mu| / texel spacing (each texel's float32 mean is rounded
+                # on its own): 1.6e-5 of M at N = 512 near a spot, 3.6e-5 at 1024 (review).
                 lit = w > 0
                 g = got[f"mean_{lobe}"][f].astype(np.float64)
                 np.testing.assert_allclose(g[lit], want[f"mean_{lobe}"][lit], rtol=0, atol=2e-6,
@@ -161,5 +162,100 @@ def test_vpl_records_are_the_rsm_fields_whatever_their_layout():
         np.testing.assert_array_equal(got[:, 2, 3], np.where(mat >= 0, sep[np.maximum(mat, 0)], 0))
         assert set(got[:, 2, 3]) == {0.0, 1.0} and len(gone) == 3 and np.all(got[f0 * n + gone, 2, 3] == 0)
         assert np.all(got[:, 3:, 3] == 0)
+    finally:
+        r.close()
+
+
+MIX_KERNEL = """#include "vsgl_generate.cl"
+__kernel void t_mix(__global const float4 *a, __global const float4 *b, __global const float *s, __global float4 *out) {
+    int i = get_global_id(0);
+    store_rec(out + MOMENT_STRIDE * i, mix_moments(load_moments(a, i), load_moments(b, i), s[2 * i], s[2 * i + 1]));
+}
+"""
+
+
+def _random_records(rng, n, lobes, w_exp):
+    """(n, 3 * lobes, 4) float32 records (P, M) (D, w) (mu, 0) of random blocks with weights 10^w_exp."""
+    rec = np.zeros((n, 3 * lobes, 4), np.float32)
+    for j in range(lobes):
+        p = rng.uniform(0, 1, (n, 3)) * 10.0 ** w_exp[:, None]
+        w = p.astype(np.float32).sum(-1)
+        rec[:, 3 * j, :3], rec[:, 3 * j + 1, 3] = p, w
+        rec[:, 3 * j, 3] = w * rng.uniform(0, 0.01, n)                  # M: w times a variance trace
+        rec[:, 3 * j + 1, :3] = w[:, None] * rng.uniform(-0.5, 0.5, (n, 3))
+        rec[:, 3 * j + 2, :3] = rng.uniform(-3, 3, (n, 3))               # means
+    return rec
+
+
+@pytest.mark.parametrize("lobes", [(1, 1), (1, 0), (0, 1)])
+def test_mixture_of_two_records_is_chans_merge(lobes):
+    """mix_moments (vsgl_generate.cl; FIS lerps two levels with it, generate_two merges faces) against
+    the float64 moments of the weighted mixture sa A + sb B: weights, flux and D scale and add, the
+    mean is the weighted mean, M = sa M_a + sb M_b + sum s w |mu - mu_ab|^2. Random scales
+    (FIS: 1 - t and t / 4^k), one side 0, both 0, and weights from 1e3 down to 1e-36 (and
+    subnormal ones, which must only stay finite)."""
+    from vsgl_cl.device import Runtime
+
+    rt = Runtime()
+    defines = {**rt.base_defines, "VW": 1, "HAVE_DIFFUSE_LOBES": lobes[0], "HAVE_SPECULAR_LOBES": lobes[1]}
+    prog = rt.build_source(MIX_KERNEL, defines, label="t_mix")
+    rng = np.random.default_rng(7)
+    n, nl = 4096, sum(lobes)
+    w_exp = rng.choice([3.0, 0.0, -5.0, -20.0, -36.0, -39.0, -41.0], n)   # below -38: subnormal weights
+    a, b = _random_records(rng, n, nl, w_exp), _random_records(rng, n, nl, w_exp + rng.uniform(-2, 2, n))
+    t, k = rng.uniform(0, 1, n), rng.integers(1, 4, n)
+    s = np.stack([1 - t, t / 4.0 ** k], 1)
+    s[:64] = [1, 0]
+    s[64:128] = [0, 1]
+    s[128:160] = [0, 0]
+    s[160:224] = [1, 1]
+    s = s.astype(np.float32)
+    out = rt.buffer(nbytes=a.nbytes)
+    prog.t_mix(rt.queue, (n,), None, rt.buffer(a.reshape(-1, 4)), rt.buffer(b.reshape(-1, 4)), rt.buffer(s.reshape(-1)), out)
+    got = rt.read(out, a.shape).astype(np.float64)
+    assert np.isfinite(got).all()
+    s64, A, B = s.astype(np.float64), a.astype(np.float64), b.astype(np.float64)
+    for j in range(nl):
+        sa, sb = s64[:, :1], s64[:, 1:]
+        wa, wb = sa[:, 0] * A[:, 3 * j + 1, 3], sb[:, 0] * B[:, 3 * j + 1, 3]
+        W = wa + wb
+        # linear parts (flux, D, w): two float32 roundings of each term (D's signed terms may
+        # cancel), 1e-6 of their sizes, or 2 subnormal steps of 1.4e-45
+        for g, x, y in ((got[:, 3 * j, :3], A[:, 3 * j, :3], B[:, 3 * j, :3]), (got[:, 3 * j + 1], A[:, 3 * j + 1], B[:, 3 * j + 1])):
+            assert np.all(np.abs(g - (sa * x + sb * y)) <= 1e-6 * (np.abs(sa * x) + np.abs(sb * y)) + 3e-45)
+        lit = W > 0
+        ma, mb = A[:, 3 * j + 2, :3], B[:, 3 * j + 2, :3]
+        mu = (wa[lit, None] * ma[lit] + wb[lit, None] * mb[lit]) / W[lit, None]
+        normal = W[lit] > 1e-30
+        np.testing.assert_allclose(got[lit, 3 * j + 2, :3][normal], mu[normal], rtol=0, atol=6e-6)
+        # subnormal weights carry a few bits, and their products w mu fewer: finite, that is all.
+        # The pyramid's weight scale (pyramid.weight_scale) keeps real weights normal.
+        np.testing.assert_array_equal(got[~lit, 3 * j + 2, :3], ma[~lit])   # no weight: a's mean, finite
+        m2 = sa[:, 0] * A[:, 3 * j, 3] + sb[:, 0] * B[:, 3 * j, 3]
+        m2[lit] += wa[lit] * np.sum((ma[lit] - mu) ** 2, -1) + wb[lit] * np.sum((mb[lit] - mu) ** 2, -1)
+        normal = W > 1e-30
+        np.testing.assert_allclose(got[normal, 3 * j, 3], m2[normal], rtol=1e-5, atol=0)
+        assert np.all(got[:, 3 * j, 3] >= 0)
+
+
+@pytest.mark.parametrize("intensity", [3.0, 1e-36, 1e24])
+def test_weights_are_scaled_to_a_total_near_one(intensity):
+    """pyramid.weight_scale: the stored weights sum to [0.5, 1) whatever the light's brightness (a
+    1e-36 W/sr light's raw flux weights are subnormal, a 1e24 one's second moments near FLT_MAX),
+    and read_level gives the moments back in flux units, exactly (a power of two)."""
+    from vsgl_cl.pyramid import weight_scale
+
+    d = glossy_room(dict(LIGHTS["spot"], intensity=[intensity] * 3))
+    r, rsms, vpls, pyr = pipeline(d, 16)
+    try:
+        s = pyr.weight_scale
+        assert s == weight_scale(vpls.total_flux) and np.log2(s) == int(np.log2(s))
+        raw = r.runtime.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, pyr.stride, 4))
+        top = raw[:, pyr.offsets[-1]]
+        assert 0.5 <= top[:, 1::3, 3].astype(np.float64).sum() < 1.0   # w of each lobe kind, all faces
+        got = pyramid.read_level(r.runtime, pyr, 0)
+        want = central_moments(rsm_moments(rsms[0]))
+        np.testing.assert_allclose(got["weight_diffuse"][0], want["weight_diffuse"], rtol=1e-6, atol=0)
+        np.testing.assert_allclose(got["flux_diffuse"][0], want["flux_diffuse"], rtol=1e-6, atol=0)
     finally:
         r.close()

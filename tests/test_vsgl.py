@@ -87,9 +87,11 @@ def test_mip_vsgl_equals_the_vsgl_of_its_block(light, level, n):
         lit = want["diffuse"]["weight"].reshape(-1) + want["specular"]["weight"].reshape(-1) > 0
         assert lit.any()
         np.testing.assert_allclose(v.mean[sl][lit], want["mean"].reshape(-1, 3)[lit], atol=2e-5)
-        # central moments merged by Chan's formula (§3.5): the variance to float32's relative
-        # precision, however far the block lies from the moment origin (raw sums lost |mu|^2/sigma^2 ulps)
-        np.testing.assert_allclose(v.variance[sl][lit], want["variance"].reshape(-1)[lit], rtol=2e-5, atol=0)
+        # central moments merged by Chan's formula (§3.5): raw sums lost |mu|^2 / sigma^2 ulps. The
+        # error left grows with |mu| / texel spacing, each texel's float32 mean rounded on its own:
+        # measured 1.6e-5 at N = 512, 3.6e-5 at 1024, so the bound grows with N (2e-5 up to 256).
+        np.testing.assert_allclose(v.variance[sl][lit], want["variance"].reshape(-1)[lit], rtol=max(2e-5, 8e-8 * n),
+                                   atol=0)
         for lobe in ("diffuse", "specular"):
             got, w = getattr(v, lobe), want[lobe]
             on = lit & (w["weight"].reshape(-1) > 0)
@@ -300,19 +302,22 @@ def test_variance_of_a_far_lights_vsgls(height):
     np.testing.assert_allclose(np.sort(mip.variance), np.sort(want), rtol=1e-4)
 
 
+@pytest.mark.parametrize("fast_math", [False, True])
 @pytest.mark.parametrize("sampling", ["fis", "modified_fis", "mip"])
-def test_a_dim_lights_vsgls_are_a_bright_ones_scaled(sampling):
-    """VSGLs of a light of intensity 1e-36 (every RSM flux still a normal float32) are those of
+def test_a_dim_lights_vsgls_are_a_bright_ones_scaled(sampling, fast_math):
+    """VSGLs of a light of intensity 1e-36 (level-0 weights down to 4e-41, subnormal) are those of
     the same light at 3, their flux scaled by 1e-36 / 3: FIS averaged the two lerped levels per
     texel (sum / 4^l), which pushed the weights into subnormals where FLT_MIN guards moved the
-    means by up to 1.3 in a room 2 wide and kept 56% of the flux."""
+    means by up to 1.3 in a room 2 wide and kept 56% of the flux. With fast_math (divisions by a
+    reciprocal estimate, +inf for a subnormal weight) the central-moment merge gave NaN means until
+    weights below 2^-60 were scaled by 2^64 first (moments.h W_SMALL)."""
     from scenes_util import closed_box, scene
 
     def vsgls(intensity):
         d = scene([{"type": "spot", "position": [0.2, 0.9, 0.1], "look_at": [0, -1, 0], "intensity": [intensity] * 3,
                     "cutoff_deg": 60}], [closed_box(1.0)],
                   camera={"position": [0, 0, 0.9], "look_at": [0, 0, 0], "fov_y_deg": 80, "resolution": [8, 8]})
-        with vsgl_cl.Renderer(d, rsm_resolution=32, vsgl_sampling=sampling, vsgl_count=16) as r:
+        with vsgl_cl.Renderer(d, rsm_resolution=32, vsgl_sampling=sampling, vsgl_count=16, fast_math=fast_math) as r:
             return r.render("vsgl").vsgls
 
     a, b = vsgls(3.0), vsgls(1e-36)
@@ -367,3 +372,59 @@ def test_pixels_facing_away_from_their_shading_normal_are_dark_in_every_method()
             assert np.all(f.aovs["direct"][behind] == 0), method
             assert np.all(f.aovs["indirect"][behind] == 0), method
             assert f.aovs["indirect"][front].max() > 0, method
+
+
+def test_fis_lerps_two_levels_as_a_mixture():
+    """FIS between two levels (§4.1, §3.2), with a known level: 16 equal texels, 8 VSGLs, so every
+    kernel sits at level 0.5 and each VSGL mixes its level-0 texel (weight 1 - t = 1/2) with the 2 x 2
+    block above it (t / 4 = 1/8): mean (y_a + mu_b) / 2, per-axis variance from the mixture's central
+    moment, flux total / 8. Catches a swapped lerp or a merge that drops the means' spread."""
+    rt = sgmath.runtime()
+    rng = np.random.default_rng(5)
+    n = 4
+    y = np.stack(np.meshgrid(np.arange(n) * 0.5, np.arange(n) * 0.5, indexing="ij"), -1).reshape(-1, 2)
+    y = np.concatenate([y + rng.uniform(-0.2, 0.2, y.shape), rng.uniform(-0.1, 0.1, (n * n, 1))], 1)
+    area = rng.uniform(0.01, 0.05, n * n)
+    pd = np.array([0.3, 0.2, 0.1])
+    tex = {i: (y[i], [0, 0, 1.0], [0, 0, 1.0], pd, [0, 0, 0], 0.5, area[i]) for i in range(n * n)}
+    vpls = _synthetic_vpls(rt, tex, n)
+    pyr = pyramid.build_pyramid(rt, vpls)
+    v = generate.read_vsgls(rt, *generate.generate(rt, pyr, vpls, "fis", 8))
+    rt.events.clear()
+    y64 = np.array([np.asarray(tex[i][0], np.float64) for i in range(n * n)]).reshape(n, n, 3)
+    a64 = area.reshape(n, n)
+    w = pd.sum()
+    want = {}
+    for r in range(n):
+        for c in range(n):
+            blk = (slice(r // 2 * 2, r // 2 * 2 + 2), slice(c // 2 * 2, c // 2 * 2 + 2))
+            yb, ab = y64[blk].reshape(-1, 3), a64[blk].reshape(-1)
+            mu_b = yb.mean(0)
+            m_b = w * np.sum(ab / 6 + np.sum((yb - mu_b) ** 2, -1))
+            mu = 0.5 * (y64[r, c] + mu_b)
+            m = 0.5 * w * a64[r, c] / 6 + 0.125 * m_b + 0.5 * w * (np.sum((y64[r, c] - mu) ** 2) + np.sum((mu_b - mu) ** 2))
+            want[(r, c)] = (mu, 0.5 * m / w)
+    for k in range(8):
+        (r, c), (mu, var) = min(want.items(), key=lambda kv: np.linalg.norm(kv[1][0] - v.mean[k]))
+        np.testing.assert_allclose(v.mean[k], mu, atol=2e-6, err_msg=f"VSGL {k}")
+        np.testing.assert_allclose(v.variance[k], var, rtol=1e-5, err_msg=f"VSGL {k}")
+        np.testing.assert_allclose(v.diffuse.flux[k], 2 * pd, rtol=1e-5, err_msg=f"VSGL {k}")
+
+
+@pytest.mark.parametrize("light", ["point", "spot"])
+def test_two_vsgls_are_the_moments_of_all_faces(light):
+    """'two' (§3.4): one diffuse and one specular VSGL per light, merged over all of its RSM faces
+    (six for a point light): mean and per-axis variance (with the A_p/12 footprint floor) of the
+    flux-weighted texels, float64 over every face."""
+    r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), 16)
+    v = generate.read_vsgls(r.runtime, *generate.generate(r.runtime, pyr, vpls, "two", 2), r.tracer.origin)
+    assert len(rsms) == (6 if light == "point" else 1)
+    for k, part in enumerate(("flux_diffuse", "flux_specular")):
+        w = np.concatenate([getattr(x, part).astype(np.float64).sum(-1).ravel() for x in rsms])
+        y = np.concatenate([x.position.astype(np.float64).reshape(-1, 3) + x.frame_origin for x in rsms])
+        a = np.concatenate([x.footprint.astype(np.float64).ravel() for x in rsms])
+        mu = (w[:, None] * y).sum(0) / w.sum()
+        var = 0.5 * np.sum(w * (np.sum((y - mu) ** 2, -1) + a / 6)) / w.sum()
+        np.testing.assert_allclose(v.mean[k], mu, atol=2e-6, err_msg=part)
+        np.testing.assert_allclose(v.variance[k], var, rtol=2e-5, err_msg=part)
+    r.close()

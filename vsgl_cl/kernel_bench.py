@@ -1190,7 +1190,7 @@ class Pipeline:
 
     def mip_bytes(self) -> int:
         """Bytes the pyramid has to move at least: level 0 read once, every coarser level written
-        once. (mip_reduce sums several levels per launch from private sums; each later launch
+        once. (mip_reduce merges several levels per launch from private records; each later launch
         reads its input level again, ~5% more at 128^2, which this count leaves out, so the
         pyramid's GB/s it gives is that much below what the kernels move.)"""
         rec = 16 * 3 * len(self.lobes)

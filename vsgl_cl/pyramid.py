@@ -5,6 +5,7 @@ pyramid and the VPL gather); `build_pyramid` computes the level-0 moments relati
 local origin and reduces them down to 1x1, all on the device."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +81,7 @@ class Pyramid:
     face_stride: int         # texels per face over all levels
     offsets: np.ndarray      # (levels,) int32: first texel of each level within a face
     offsets_buffer: object
+    weight_scale: float = 1.0  # s: a texel's weight is s (P.r + P.g + P.b) (moments.h)
 
     def level_size(self, level: int) -> int:
         return self.resolution >> level
@@ -120,31 +122,45 @@ def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
     offs, stride = level_offsets(n)
     words = MOMENT_BLOCK * sum(defines.values())
     buf = rt.buffer(nbytes=f * stride * words * 16)
+    s = weight_scale(vpls.total_flux)
     # rsm_moments: rt.vw texels per work-item (SIMD lanes on CPUs, one texel on GPUs)
     rt.run("mip_moments", rt.kernel("rsm_mip", "rsm_moments", defines), (-(-n * n // rt.vw) * f,), None,
-           np.int32(n * n), np.int32(stride), vpls.buffer, vpls.origins, buf)
+           np.int32(n * n), np.int32(stride), np.float32(s), vpls.buffer, vpls.origins, buf)
     reduce = rt.kernel("rsm_mip", "mip_reduce", defines)
     for l, d in reduce_plan(len(offs) - 1):
         m = n >> (l + d)
         o = [offs[min(l + j, l + d)] for j in range(5)]
         rt.run("mip_reduce", reduce, (m * m * f,), None, np.int32(n >> l), np.int32(d), np.int32(m.bit_length() - 1),
                np.int32(stride), *map(np.int32, o), buf)
-    return Pyramid(buf, defines, n, len(offs), f, stride, offs, rt.buffer(offs))
+    return Pyramid(buf, defines, n, len(offs), f, stride, offs, rt.buffer(offs), s)
+
+
+def weight_scale(total_flux) -> float:
+    """The power of two s that brings the texels' total weight s sum(P) near 1 (moments.h): a dim
+    light's weights stay normal floats (1e-36 W/sr gave subnormal ones) and a bright, large scene's
+    second moments far below FLT_MAX. 1 without flux."""
+    t = float(np.sum(total_flux))
+    if not (t > 0 and np.isfinite(t)):
+        return 1.0
+    return float(2.0 ** min(max(-math.frexp(t)[1], -126), 126))
 
 
 def read_level(rt, pyr: Pyramid, level: int) -> dict:
-    """One level's moments (moments.h) as a dict of (F, n, n, k) float32 arrays (for tests): per lobe
+    """One level's moments (moments.h) as a dict of (F, n, n, k) arrays (for tests), the weight scale
+    taken out of m2, dir and weight: per lobe
     kind, flux (RGB sum), m2 (central second moment), dir (weighted direction sum), weight and mean
     (weighted mean position relative to the moment origin); lobe kinds without channels read as zeros."""
     raw = rt.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, pyr.stride, 4))
     m = pyr.level_size(level)
     a = raw[:, pyr.offsets[level]: pyr.offsets[level] + m * m].reshape(pyr.nfaces, m, m, pyr.stride, 4)
     out = {}
+    unscale = 1.0 / pyr.weight_scale   # a power of two: exact
     for lobe in ("diffuse", "specular"):
         if lobe in pyr.lobes:
             b = a[..., MOMENT_BLOCK * pyr.lobes.index(lobe):, :]
         else:
             b = np.zeros(a.shape[:3] + (MOMENT_BLOCK, 4), np.float32)
-        out.update({f"flux_{lobe}": b[..., 0, :3], f"m2_{lobe}": b[..., 0, 3], f"dir_{lobe}": b[..., 1, :3],
-                    f"weight_{lobe}": b[..., 1, 3], f"mean_{lobe}": b[..., 2, :3]})
+        out.update({f"flux_{lobe}": b[..., 0, :3], f"m2_{lobe}": b[..., 0, 3] * unscale,
+                    f"dir_{lobe}": b[..., 1, :3] * unscale, f"weight_{lobe}": b[..., 1, 3] * unscale,
+                    f"mean_{lobe}": b[..., 2, :3]})
     return out
