@@ -66,6 +66,9 @@ def test_renderer_options_are_validated():
                        ({"reference_light_paths": 0}, "reference_light_paths")]:
         with pytest.raises(ValueError, match=name):
             vsgl_cl.Renderer(MINIMAL_SCENE, **opts)
+    # numpy's bools are bools (they were refused as "got bool"), kept as Python bools
+    with vsgl_cl.Renderer(MINIMAL_SCENE, fast_math=np.False_, flush_subnormals=np.bool_(False)) as r:
+        assert r.options["fast_math"] is False and r.options["flush_subnormals"] is False
     with vsgl_cl.Renderer(MINIMAL_SCENE) as r:
         with pytest.raises(ValueError, match="method"):
             r.render("magic")

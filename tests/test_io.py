@@ -391,3 +391,22 @@ def test_exr_preview_written_together(tmp_path, monkeypatch):
         io.write_exr(p, np.zeros((2, 2, 3), np.float32), preview=q)
     assert p.read_bytes() == before[0]
     assert _listing(tmp_path) == ["o.exr", "o.png"]
+
+
+def test_check_writable_probes_the_folder(tmp_path, monkeypatch):
+    """A folder that exists but takes no file (root in /proc, a read-only mount: permission bits do
+    not tell) failed only after the render; the probe leaves nothing behind."""
+    io.check_writable(str(tmp_path / "x.exr"), "--output")
+    assert _listing(tmp_path) == []
+    if os.path.isdir("/proc/self"):
+        with pytest.raises(ValueError, match="^--output: cannot write in folder '/proc'"):
+            io.check_writable("/proc/x.exr", "--output")
+    real_open = os.open
+
+    def refuse(path, *a, **k):
+        if ".vsgl-cl-probe-" in str(path):
+            raise PermissionError(13, "Read-only file system")
+        return real_open(path, *a, **k)
+    monkeypatch.setattr(os, "open", refuse)
+    with pytest.raises(ValueError, match="^-o: cannot write in folder .*Read-only file system"):
+        io.check_writable(str(tmp_path / "x.md"), "-o")

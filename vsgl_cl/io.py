@@ -14,12 +14,20 @@ AOV_NAMES = ("direct", "indirect", "indirect_diffuse", "indirect_glossy")
 
 def check_writable(path: str, field: str):
     """ValueError naming `field` (the option that gave `path`) unless `path` can be written: its
-    folder exists and it is no folder. For checks before long work, so it fails first."""
+    folder exists and takes a new file (probed with an empty temporary file: permission bits do
+    not tell, e.g. root in /proc or on a read-only mount), and it is no folder. For checks before
+    long work, so it fails first."""
     d = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(d):
         raise ValueError(f"{field}: folder {d!r} does not exist")
     if os.path.isdir(path):
         raise ValueError(f"{field}: {path!r} is a folder")
+    probe = os.path.join(d, f".vsgl-cl-probe-{secrets.token_hex(4)}")
+    try:
+        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+    except OSError as e:
+        raise ValueError(f"{field}: cannot write in folder {d!r}: {e.strerror or e}") from None
+    os.unlink(probe)
 
 
 NAME_MAX = 255   # bytes in one file name on Linux, macOS and Windows file systems

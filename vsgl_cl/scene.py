@@ -112,9 +112,9 @@ def _enum(v, path, choices) -> str:
 
 
 def _bool(v, path) -> bool:
-    if not isinstance(v, bool):
+    if not isinstance(v, (bool, np.bool_)):   # numpy's bools too (a mask's element, a comparison)
         _fail(path, f"must be true or false, got {_describe(v)}")
-    return v
+    return bool(v)
 
 
 def _dict(v, path, required=(), optional=()) -> Mapping[str, Any]:
