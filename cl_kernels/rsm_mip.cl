@@ -114,7 +114,7 @@ __kernel void rsm_moments(int texels_per_face, int face_stride, float wscale, __
 }
 
 /* The reduction (§3.2, §3.5): a level-l texel is the Chan merge (moments.h) of its 2x2 children,
-   in the order (0, 0) (0, 1) (1, 0) (1, 1). One launch reduces `depth` (1-4) levels: each
+   in the order (0, 0) (0, 1) (1, 0) (1, 1). One launch reduces `depth` (1-3) levels: each
    work-item merges the 2^depth x 2^depth block of level l under its level-(l + depth) texel and
    writes every level in between from private blocks, so intermediate levels are never read back
    and the small top levels cost no launches of their own; every level is the same as with one
@@ -136,21 +136,16 @@ INLINE mrec mip3(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3) {
                                 mip2(p + 4 * rp, rp, o1 + 2 * r1, r1, o2 + r2),
                                 mip2(p + 4 * (rp + S), rp, o1 + 2 * (r1 + S), r1, o2 + r2 + S)));
 }
-INLINE mrec mip4(IN p, int rp, OUT o1, int r1, OUT o2, int r2, OUT o3, int r3, OUT o4) {
-    return store_rec(o4, merge4(mip3(p, rp, o1, r1, o2, r2, o3), mip3(p + 8 * S, rp, o1 + 4 * S, r1, o2 + 2 * S, r2, o3 + S),
-                                mip3(p + 8 * rp, rp, o1 + 4 * r1, r1, o2 + 2 * r2, r2, o3 + r3),
-                                mip3(p + 8 * (rp + S), rp, o1 + 4 * (r1 + S), r1, o2 + 2 * (r2 + S), r2, o3 + r3 + S)));
-}
 
-/* Levels l+1 .. l+depth from level l (n_in texels per side); off0..off4: the first texel of
-   levels l .. l+4 within a face (those past l+depth unused). One work-item per texel (x, y) of
+/* Levels l+1 .. l+depth (depth 1-3) from level l (n_in texels per side); off0..off3: the first
+   texel of levels l .. l+3 within a face (those past l+depth unused). One work-item per texel (x, y) of
    face f at level l+depth: global id = (f * m + y) * m + x with m = 1 << lm.
    vec_type_hint(float4): the work-item's own vector merges (float8 lanes with both lobe kinds) are
    its vector work. Without it Intel's CPU runtime vectorised 16 work-items together, every strided
    float4 read a gather: the raw sums ran 1.7x slower (0.32 against 0.19 ms at 128^2), the merges
    1.7x too (0.27 against 0.16 ms; a float8 hint 0.16). PoCL and Oclgrind ignore the hint. */
 __kernel __attribute__((vec_type_hint(float4)))
-void mip_reduce(int n_in, int depth, int lm, int face_stride, int off0, int off1, int off2, int off3, int off4,
+void mip_reduce(int n_in, int depth, int lm, int face_stride, int off0, int off1, int off2, int off3,
                 __global float4 *pyramid) {
     int g = get_global_id(0), m = 1 << lm;
     int x = g & (m - 1), y = (g >> lm) & (m - 1), f = g >> (2 * lm);
@@ -162,9 +157,7 @@ void mip_reduce(int n_in, int depth, int lm, int face_stride, int off0, int off1
     OUT o1 = face + S * off1 + (y * r1 + x * S) * (b >> 1);
     OUT o2 = face + S * off2 + (y * r2 + x * S) * (b >> 2);
     OUT o3 = face + S * off3 + (y * r3 + x * S) * (b >> 3);
-    OUT o4 = face + S * off4 + (y * (r3 >> 1) + x * S) * (b >> 4);
     if (depth == 1) mip1(p, r0, o1);
     else if (depth == 2) mip2(p, r0, o1, r1, o2);
-    else if (depth == 3) mip3(p, r0, o1, r1, o2, r2, o3);
-    else mip4(p, r0, o1, r1, o2, r2, o3, r3, o4);
+    else mip3(p, r0, o1, r1, o2, r2, o3);
 }

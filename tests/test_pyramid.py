@@ -68,11 +68,12 @@ def test_moments_are_relative_to_the_light():
 
 @pytest.mark.parametrize("light, n", [("point", 2), ("point", 8), ("spot", 16), ("spot", 64)])
 def test_fused_reduction_is_the_level_by_level_merge(light, n, monkeypatch):
-    """mip_reduce does 1-4 levels per launch (pyramid.reduce_plan) in the order of one level per
+    """mip_reduce does 1-3 levels per launch (pyramid.reduce_plan) in the order of one level per
     launch: every level equals the one-level-per-launch pyramid bit for bit, and its flux,
     direction and weight sums are ((c00 + c01) + c10) + c11 of the level below in float32."""
     plan = pyramid.reduce_plan(int(np.log2(n)))
-    assert [l for l, _ in plan] == list(np.cumsum([0] + [d for _, d in plan])[:-1]) and all(1 <= d <= 4 for _, d in plan)
+    assert [l for l, _ in plan] == list(np.cumsum([0] + [d for _, d in plan])[:-1]) and all(1 <= d <= 3 for _, d in plan)
+    assert len(plan) == -(-int(np.log2(n)) // 3)   # as few launches as 3 levels each allow
     assert sum(d for _, d in plan) == int(np.log2(n))
     r, rsms, vpls, pyr = pipeline(glossy_room(LIGHTS[light]), n)
     try:

@@ -102,14 +102,20 @@ def level_offsets(n: int) -> np.ndarray:
 
 def reduce_plan(levels: int) -> list:
     """(first level, depth) of each mip_reduce launch (rsm_mip.cl) for a pyramid of `levels`
-    reductions: 2 levels per launch, the top 3-4 in the last one (a 16x16 block per work-item at
-    most). At RSM 64^2-128^2 the levels above the second are a few microseconds of work each, less
-    than a launch costs (measured: bench/results, issue #7)."""
+    reductions: as few launches as 3 levels each allow (an 8x8 block per work-item at most), the
+    lower launches 2 levels deep where fewer are needed (128^2: 2, 2, 3). At RSM 64^2-128^2 the
+    levels above the second are a few microseconds of work each, less than a launch costs
+    (measured: bench/results, issue #7). No 4-level launch: its 85 inlined merges took ~7 s of
+    mip_reduce's first build on PoCL, for a launch saved only at 512^2 and above."""
+    k = -(-levels // 3)                    # launches
+    depths = [3] * k if k > 1 else [levels] * k
+    for i in range(3 * k - levels if k > 1 else 0):   # 0-2 levels too many: the lowest launches get 2
+        depths[i] = 2
     plan, l = [], 0
-    while levels - l > 4:
-        plan.append((l, 2))
-        l += 2
-    return plan + [(l, levels - l)] if levels > l else plan
+    for d in depths:
+        plan.append((l, d))
+        l += d
+    return plan
 
 
 def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
@@ -129,7 +135,7 @@ def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
     reduce = rt.kernel("rsm_mip", "mip_reduce", defines)
     for l, d in reduce_plan(len(offs) - 1):
         m = n >> (l + d)
-        o = [offs[min(l + j, l + d)] for j in range(5)]
+        o = [offs[min(l + j, l + d)] for j in range(4)]
         rt.run("mip_reduce", reduce, (m * m * f,), None, np.int32(n >> l), np.int32(d), np.int32(m.bit_length() - 1),
                np.int32(stride), *map(np.int32, o), buf)
     return Pyramid(buf, defines, n, len(offs), f, stride, offs, rt.buffer(offs), s)
