@@ -119,7 +119,7 @@ def reduce_plan(levels: int) -> list:
 
 
 def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
-    """Level-0 moments of every texel, then 2x2 merges down to 1x1 (2-4 levels per launch). Only
+    """Level-0 moments of every texel, then 2x2 merges down to 1x1 (1-3 levels per launch, reduce_plan). Only
     the lobe kinds in `lobes` get pyramid channels (vsgl_cl.effects)."""
     n, f = vpls.resolution, vpls.nfaces
     defines = {"HAVE_DIFFUSE_LOBES": int("diffuse" in lobes), "HAVE_SPECULAR_LOBES": int("specular" in lobes)}
