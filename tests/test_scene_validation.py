@@ -225,8 +225,9 @@ BAD = [
      "lights[1].irradiance[0]:"),
     ("animation-path-over-max", setp(("animation",), ANIM | {"path": [[0, 2, 0], [0, 1e19, 0]]}),
      "animation.path[1][1]:"),
-    ("light-too-bright-for-its-scene", add_light({"type": "point", "position": [0, 1e9, 0], "intensity": [1e20] * 3}),
-     "lights[1].intensity:", "too bright for a scene this large"),
+    ("light-too-bright-for-its-scene", chain(add_light({"type": "point", "position": [0, 1e9, 0], "intensity": [1] * 3}),
+                                             add_light(DIRECTIONAL | {"irradiance": [1e19] * 3})),
+     "lights[2].irradiance:", "too bright for a scene this large"),
     # --- render
     ("render-not-object", setp(("render",), [128]), "render:"),
     ("render-unknown-key", setp(("render",), {"foo": 1}), "render.foo:"),
@@ -276,14 +277,16 @@ def test_malformed_scene_names_json_path(minimal_scene, tmp_path, mutate, prefix
 
 @pytest.mark.parametrize("light", ["spot", "point", "directional"])
 def test_the_range_limits_render_finite(minimal_scene, light):
-    """Lights at the limits the scene accepts: as bright as INTENSITY_MAX and FLUX_EXTENT2_MAX
-    allow (the spot in a room scaled by 1e5, the point light COORD_MAX away) render finite with
-    direct light, VSGLs (every sampling) and VPLs: the limits leave float32 its headroom (at an
-    intensity of 1e38 the sums overflowed; at flux x extent^2 = 1.5e42 the moment pyramid did),
-    and the far point light still gives its I / d^2 (where d^2 overflows float32, it gave 0)."""
-    from vsgl_cl.scene import COORD_MAX, FLUX_EXTENT2_MAX, INTENSITY_MAX
+    """Lights at the limits the scene accepts: as bright as INTENSITY_MAX and FLUX_MAX allow (the
+    spot in a room scaled by 1e9, the directional light over one scaled by 1e5, the point light
+    COORD_MAX away) render finite with direct light, VSGLs (every sampling) and VPLs: the limits
+    leave float32 its headroom (at an intensity of 1e38 the sums overflowed; at a flux of 1.2e39
+    the VSGL intensities; at flux x extent^2 = 1.5e42 the moment pyramid did, before its weights
+    were scaled), and the far point light still gives its I / d^2 (where d^2 overflows float32, it
+    gave 0)."""
+    from vsgl_cl.scene import COORD_MAX, FLUX_MAX, INTENSITY_MAX
 
-    s = 1e5 if light == "spot" else 1.0   # large enough that FLUX_EXTENT2_MAX, not INTENSITY_MAX, sets it
+    s = {"spot": 1e9, "directional": 1e5}.get(light, 1.0)   # directional: FLUX_MAX, not INTENSITY_MAX, sets it
     for o in minimal_scene["objects"]:
         for k in ("origin", "edge1", "edge2"):
             o[k] = [s * c for c in o[k]]
@@ -293,9 +296,10 @@ def test_the_range_limits_render_finite(minimal_scene, light):
     ext2 = float(np.sum((corners.max(0) - corners.min(0)) ** 2))
     if light == "directional":
         minimal_scene["lights"] = [{"type": "directional", "direction": [0.3, -1, 0.2],
-                                    "irradiance": [min(INTENSITY_MAX, 0.99 * FLUX_EXTENT2_MAX / ext2 ** 2)] * 3}]
+                                    "irradiance": [min(INTENSITY_MAX, 0.99 * FLUX_MAX / ext2)] * 3}]
+        assert 0.99 * FLUX_MAX / ext2 < INTENSITY_MAX
     else:
-        big = min(INTENSITY_MAX, 0.99 * FLUX_EXTENT2_MAX / (4 * np.pi * ext2))
+        big = INTENSITY_MAX
         minimal_scene["lights"] = [{"type": "point", "position": pos, "intensity": [big] * 3} if light == "point" else
                                    {"type": "spot", "position": pos, "look_at": [0, 0, 0], "intensity": [big] * 3,
                                     "cutoff_deg": 60}]

@@ -20,14 +20,16 @@ ALPHA_MIN = 2.0 ** -31  # GGX alpha floor (VSGL_MATH.md §1.9): alpha^4 stays a 
 # intensity or irradiance. Coordinates: Embree found no RSM hits in a room scaled by 1e13-1e14
 # (all of them at 1e12; measured), so 1e10 leaves it two decades. Intensities: the device sums
 # flux in float32, which needs headroom below FLT_MAX = 3.4e38 (measured: 1e36 renders finite with
-# every method, 1e38 overflows). And the moment pyramid's second moments are flux x squared
-# distance (M, §3.1, §3.5; with grazing footprints up to ~1e4 times more), so a light's flux times
-# the squared extent of the scene and its lights is bounded too (FLUX_EXTENT2_MAX): 1.5e38 still
-# rendered, 1.5e42 overflowed them and VSGL generation failed with "variance: must be finite"
-# (measured with raw second moments about the light, which central ones do not exceed).
+# every method, 1e38 overflows). And a light's whole flux is summed in float32 too (the moment
+# pyramid's top level): a directional light's, E times the scene's extent^2, is bounded by
+# FLUX_MAX (measured, every method: a total of 1.2e38 rendered, 1.2e39 gave infinite VSGL
+# intensities); a point or spot light's 4 pi I is at most 1.3e31. (The bound was flux times
+# squared extent <= 1e34 while the pyramid summed raw second moments in flux units, which
+# overflowed at 1.5e42; its weights are now scaled to a total near 1, and every method renders
+# finite up to the 1.4e51 that COORD_MAX and INTENSITY_MAX allow a spot light; measured.)
 COORD_MAX = 1e10
 INTENSITY_MAX = 1e30
-FLUX_EXTENT2_MAX = 1e34
+FLUX_MAX = 1e36
 RESOLUTION_MAX = 8192   # camera.resolution, each side (and render --resolution, bench accuracy --res)
 
 METHODS = ("direct", "vsgl", "vpl", "vpl_visibility", "reference")
@@ -696,9 +698,9 @@ def _transform(t, p, tris, normals):
 
 
 def _check_flux_range(lights, tris, anim):
-    """SceneError naming the light whose flux times the squared extent of the scene (geometry,
-    light positions, animation path) passes FLUX_EXTENT2_MAX: flux 4 pi I for a point or spot
-    light, E times the extent^2 for a directional one (its map covers the scene)."""
+    """SceneError naming the directional light whose flux passes FLUX_MAX: E times the squared
+    extent of the scene (geometry, light positions, animation path), which its map covers. A point
+    or spot light's flux 4 pi I stays below it by INTENSITY_MAX."""
     pts = [tris.reshape(-1, 3)] + [L.position[None] for L in lights if L.kind != "directional"]
     if anim is not None:
         pts.append(anim.path)
@@ -709,10 +711,10 @@ def _check_flux_range(lights, tris, anim):
             field, flux = "irradiance", float(np.max(L.irradiance)) * ext2
         else:
             field, flux = "intensity", 4 * math.pi * float(np.max(L.intensity))
-        if flux * ext2 > FLUX_EXTENT2_MAX:
-            _fail(f"lights[{i}].{field}", f"too bright for a scene this large: its flux times the squared extent "
-                  f"of the scene is {flux * ext2:.3g}, more than the {FLUX_EXTENT2_MAX:g} the float32 moment "
-                  "pyramid can sum")
+        if flux > FLUX_MAX:
+            _fail(f"lights[{i}].{field}", f"too bright for a scene this large: its flux over the scene "
+                  f"(irradiance x squared extent) is {flux:.3g}, more than the {FLUX_MAX:g} float32 sums "
+                  "can carry")
 
 
 def _animation(a, lights):
