@@ -47,7 +47,11 @@ and only in pixels with c_j > 0 (the only ones that take splats); other lobes ar
 and A. One sample of the estimator per pixel is one camera vertex with one C and one A sample,
 and the splats of M light paths: samples are independent and identically distributed, so the
 standard error below stays honest. `strategy` "camera" runs C alone and "light" runs L alone on
-its lobes (C elsewhere); they estimate the same image and are what the tests compare.
+its lobes (C elsewhere); they estimate the same image and are what the tests compare. "light"
+converges slowly on near-mirror receivers (alpha ~ 1e-3 and below): a light path rarely lands in
+so narrow a lobe, its rare large samples are missing at any practical spp, and its standard
+error understates the error there (review, a roughness-0.02 mirror pixel at 2048 spp: 0.0549 +-
+1e-5 against mis 0.0585 +- 1.4e-5; at roughness 0.25 the strategies agree within their errors).
 
 What is estimated. I_j, the average of L(x -> v) over S_j, the part of pixel j's footprint that
 lies on its centre's surface (same material, shading normals within 30 degrees, within one pixel
@@ -172,7 +176,8 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
     RAYS_PER_BATCH rays per batch). strategy: "mis" (camera, lit-point and light-tracing samples
     combined by the balance heuristic), "camera" (the camera strategy alone, the former
     estimator) or "light" (light tracing alone for the specular lobes it covers, the camera
-    strategy for everything else); all three estimate the same image. light_paths: light paths
+    strategy for everything else; slow on near-mirror receivers, module docstring); all three
+    estimate the same image. light_paths: light paths
     per sample (None: LIGHT_PATHS_PER_PIXEL per valid pixel).
 
     -> {"indirect_diffuse": (H, W, 3) float32 radiance [W/(m^2 sr)] through the rho_d/pi term,
