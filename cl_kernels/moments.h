@@ -96,35 +96,32 @@ INLINE mrec scale_rec(mrec r, float s) {
     return r;
 }
 
-/* Weights below W_SMALL (subnormal even after the weight scale: a block with under 1e-20 of the
-   scene's flux) are scaled by W_SCALE, a power of two, before anything divides by them where that
-   matters: fast_math builds divide by a reciprocal estimate, +inf for a subnormal weight (NaN means,
-   measured before the weight scale existed). */
+/* W_BOOST(T, w): the factor, of type T, that weights and what is divided by them get before a
+   division by w. fast_math builds divide by a reciprocal estimate, +inf for a subnormal weight
+   (NaN means, measured before the weight scale existed), so there weights below W_SMALL
+   (subnormal even after the weight scale: a block with under 1e-20 of the scene's flux) are
+   scaled by W_SCALE, a power of two. Elsewhere IEEE division needs no scaling (doing it anyway
+   cost mip_reduce 10-25%, measured): the factor is 1, which the compiler folds away. */
 #define W_SMALL 0x1p-60f
 #define W_SCALE 0x1p64f
-
-INLINE lvec weighted_sum4(lvec wa, lvec wb, lvec wc, lvec wd, lvec a, lvec b, lvec c, lvec d) {
-    return ((wa * a + wb * b) + wc * c) + wd * d;
-}
+#ifdef __FAST_RELAXED_MATH__
+#define W_BOOST(T, w) ((w) < W_SMALL ? (T)(W_SCALE) : (T)(1.0f))
+#else
+#define W_BOOST(T, w) ((T)(1.0f))
+#endif
 
 /* Chan's parallel merge of four records, in the order a, b, c, d (§3.5): flux, M, D and w add, the
    mean is the weighted mean, and M gains sum w_i |mu_i - mu|^2. With no weight the mean is a's,
    finite. Divided by W, not multiplied by 1/W, which overflows for W below 2^-128. */
 INLINE mrec merge4(mrec a, mrec b, mrec c, mrec d) {
     lvec wa = LV_SPLAT_W(a.d), wb = LV_SPLAT_W(b.d), wc = LV_SPLAT_W(c.d), wd = LV_SPLAT_W(d.d);
-    lvec W = ((wa + wb) + wc) + wd;
-    /* ternaries, not select(): the pip PoCL's built-in select is a library call (PLATFORM_NOTES.md) */
-#ifdef __FAST_RELAXED_MATH__
-    /* only there: IEEE division needs no scaling, which costs mip_reduce 10-25% (measured) */
-    lvec k = W < W_SMALL ? (lvec)(W_SCALE) : (lvec)(1.0f);
-    lvec y = weighted_sum4(k * wa, k * wb, k * wc, k * wd, a.mu, b.mu, c.mu, d.mu), den = k * W;
-#else
-    lvec y = weighted_sum4(wa, wb, wc, wd, a.mu, b.mu, c.mu, d.mu), den = W;
-#endif
+    lvec W = ((wa + wb) + wc) + wd, k = W_BOOST(lvec, W);
+    lvec y = (((k * wa) * a.mu + (k * wb) * b.mu) + (k * wc) * c.mu) + (k * wd) * d.mu;
     mrec r;
     r.pm = ((a.pm + b.pm) + c.pm) + d.pm;
     r.d = ((a.d + b.d) + c.d) + d.d;
-    r.mu = W > 0.0f ? y / (W > 0.0f ? den : (lvec)(1.0f)) : a.mu;
+    /* ternaries, not select(): the pip PoCL's built-in select is a library call (PLATFORM_NOTES.md) */
+    r.mu = W > 0.0f ? y / (W > 0.0f ? k * W : (lvec)(1.0f)) : a.mu;
     lvec ea = a.mu - r.mu, eb = b.mu - r.mu, ec = c.mu - r.mu, ed = d.mu - r.mu;
     lvec e2 = (wa * (ea * ea) + wb * (eb * eb)) + (wc * (ec * ec) + wd * (ed * ed));
     LV_TRACE_TO_W(r.pm, e2);

@@ -49,7 +49,7 @@ INLINE float texel_weight(__global const float4 *rec, int parts) {
    the peak intensity c = P / int G so the lobe carries its flux P. A lobe with no weight is
    switched off. */
 INLINE void write_lobe(float4 dw, float3 flux, float scale, __global float4 *out) {
-    float k = dw.w < W_SMALL ? W_SCALE : 1.0f;   /* moments.h: no division by a subnormal */
+    float k = W_BOOST(float, dw.w);   /* moments.h */
     float3 dir_moment = k * dw.xyz;
     float w = k * dw.w;
     /* |D| <= w for real moments; a switched-off lobe (w = 0) must not divide its D by FLT_MIN */
@@ -69,7 +69,7 @@ INLINE void write_vsgl(moments r, float3 origin, float scale, int parts, __globa
     moments d = lobe_record(r, LOBE_DIFFUSE), s = lobe_record(r, LOBE_SPECULAR), z = zero_rec();
     moments m = merge4((parts & PART_DIFFUSE) ? d : z, (parts & PART_SPECULAR) ? s : z, z, z);
     float4 pm = LV_LO(m.pm), mu = LV_LO(m.mu);
-    float k = LV_LO(m.d).w < W_SMALL ? W_SCALE : 1.0f, w = k * LV_LO(m.d).w;   /* moments.h W_SMALL */
+    float k = W_BOOST(float, LV_LO(m.d).w), w = k * LV_LO(m.d).w;   /* moments.h */
     /* a division, not a reciprocal: 1/w overflows for w below 2^-128, M/w does not */
     float var = w > 0.0f ? pm_max(0.5f * ((k * pm.w) / w), 0.0f) : 0.0f;
     out[0] = (float4)(origin + mu.xyz, var);
