@@ -30,6 +30,7 @@ ALPHA_MIN = 2.0 ** -31  # GGX alpha floor (VSGL_MATH.md §1.9): alpha^4 stays a 
 COORD_MAX = 1e10
 INTENSITY_MAX = 1e30
 FLUX_MAX = 1e36
+assert 4 * math.pi * INTENSITY_MAX < FLUX_MAX   # _check_flux_range checks directional lights only
 RESOLUTION_MAX = 8192   # camera.resolution, each side (and render --resolution, bench accuracy --res)
 
 METHODS = ("direct", "vsgl", "vpl", "vpl_visibility", "reference")
@@ -700,19 +701,19 @@ def _transform(t, p, tris, normals):
 def _check_flux_range(lights, tris, anim):
     """SceneError naming the directional light whose flux passes FLUX_MAX: E times the squared
     extent of the scene (geometry, light positions, animation path), which its map covers. A point
-    or spot light's flux 4 pi I stays below it by INTENSITY_MAX."""
+    or spot light's flux 4 pi I stays below it by INTENSITY_MAX, so only directional lights are checked."""
+    directional = [(i, L) for i, L in enumerate(lights) if L.kind == "directional"]
+    if not directional:
+        return
     pts = [tris.reshape(-1, 3)] + [L.position[None] for L in lights if L.kind != "directional"]
     if anim is not None:
         pts.append(anim.path)
     p = np.concatenate(pts)
     ext2 = float(np.sum((p.max(axis=0) - p.min(axis=0)) ** 2))
-    for i, L in enumerate(lights):
-        if L.kind == "directional":
-            field, flux = "irradiance", float(np.max(L.irradiance)) * ext2
-        else:
-            field, flux = "intensity", 4 * math.pi * float(np.max(L.intensity))
+    for i, L in directional:
+        flux = float(np.max(L.irradiance)) * ext2
         if flux > FLUX_MAX:
-            _fail(f"lights[{i}].{field}", f"too bright for a scene this large: its flux over the scene "
+            _fail(f"lights[{i}].irradiance", f"too bright for a scene this large: its flux over the scene "
                   f"(irradiance x squared extent) is {flux:.3g}, more than the {FLUX_MAX:g} float32 sums "
                   "can carry")
 
