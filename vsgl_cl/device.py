@@ -168,6 +168,10 @@ def describe(device) -> dict:
             "type": cl.device_type.to_string(device.type)}
 
 
+VECTOR_WIDTHS = (1, 2, 4, 8, 16)   # common.h VW
+PLAIN_MATH_MASKS = range(16)       # pmath.h VSGL_PLAIN_MATH bits
+
+
 def _is_int(x) -> bool:
     return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
 
@@ -217,14 +221,14 @@ class Runtime:
         # Measured on the 2-core AVX-512 CI machine, pip PoCL 3.0-rc2, cornell_glossy 64^2 with
         # 256 VSGLs: sg_shading 2394 / 805 / 464 / 347 ms at VW = 1 / 4 / 8 / 16.
         if vector_width is None:
-            vector_width = _env_int("VSGL_VECTOR_WIDTH", (1, 2, 4, 8, 16))
+            vector_width = _env_int("VSGL_VECTOR_WIDTH", VECTOR_WIDTHS)
         # Oclgrind (is_simulator) gets the GPU build, which no PoCL runs by default: VW = 1 and the
         # built-ins (its uninitialised-value check also misreads vloads of private arrays at VW > 1).
         self.simulator = is_simulator(device)
         cpu = bool(device.type & cl.device_type.CPU) and not self.simulator
         if vector_width is None:
             vector_width = 16 if cpu else 1
-        if not _is_int(vector_width) or vector_width not in (1, 2, 4, 8, 16):
+        if not _is_int(vector_width) or vector_width not in VECTOR_WIDTHS:
             raise ValueError(f"vector_width: must be 1, 2, 4, 8 or 16, got {vector_width!r}")
         self.vw = vector_width
         # Which built-ins the kernels replace by plain arithmetic (cl_kernels/pmath.h bit mask:
@@ -233,13 +237,13 @@ class Runtime:
         # (measured by `vsgl-cl bench kernels`, "What-if"). GPUs: none (their built-ins are
         # hardware or near it, and more accurate).
         if plain_math is None:
-            plain_math = _env_int("VSGL_PLAIN_MATH", range(16))
+            plain_math = _env_int("VSGL_PLAIN_MATH", PLAIN_MATH_MASKS)
         if plain_math is None:
             plain_math = 15 if cpu else 0
         # GPU-like devices (and the simulator) get 1-D launches of guarded kernels padded to whole
         # work-groups (run(guarded=True)); CPUs keep exact sizes and a dividing local size.
         self.pad_launches = not cpu
-        if not _is_int(plain_math) or plain_math not in range(16):
+        if not _is_int(plain_math) or plain_math not in PLAIN_MATH_MASKS:
             raise ValueError(f"plain_math: must be a bit mask 0..15 (cl_kernels/pmath.h), got {plain_math!r}")
         self.plain_math = plain_math
         # Opt-in flushing of subnormals to zero (-cl-denorms-are-zero; option flush_subnormals, env

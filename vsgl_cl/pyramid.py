@@ -119,8 +119,8 @@ def reduce_plan(levels: int) -> list:
 
 
 def build_pyramid(rt, vpls: VPLs, lobes=("diffuse", "specular")) -> Pyramid:
-    """Level-0 moments of every texel, then 2x2 merges down to 1x1 (1-3 levels per launch, reduce_plan). Only
-    the lobe kinds in `lobes` get pyramid channels (vsgl_cl.effects)."""
+    """Level-0 moments of every texel, then 2x2 merges down to 1x1 (1-3 levels per launch,
+    reduce_plan). Only the lobe kinds in `lobes` get pyramid channels (vsgl_cl.effects)."""
     n, f = vpls.resolution, vpls.nfaces
     defines = {"HAVE_DIFFUSE_LOBES": int("diffuse" in lobes), "HAVE_SPECULAR_LOBES": int("specular" in lobes)}
     if not any(defines.values()):
@@ -152,10 +152,10 @@ def weight_scale(total_flux) -> float:
 
 
 def read_level(rt, pyr: Pyramid, level: int) -> dict:
-    """One level's moments (moments.h) as a dict of (F, n, n, k) arrays (for tests), the weight scale
-    taken out of m2, dir and weight: per lobe
-    kind, flux (RGB sum), m2 (central second moment), dir (weighted direction sum), weight and mean
-    (weighted mean position relative to the moment origin); lobe kinds without channels read as zeros."""
+    """One level's moments (moments.h) as a dict of (F, n, n, k) arrays (for tests): per lobe kind,
+    flux (RGB sum), m2 (central second moment), dir (weighted direction sum), weight (the last three
+    with the weight scale taken out) and mean (weighted mean position relative to the moment
+    origin); lobe kinds without channels read as zeros."""
     raw = rt.read(pyr.buffer, (pyr.nfaces, pyr.face_stride, pyr.stride, 4))
     m = pyr.level_size(level)
     a = raw[:, pyr.offsets[level]: pyr.offsets[level] + m * m].reshape(pyr.nfaces, m, m, pyr.stride, 4)
