@@ -395,7 +395,7 @@ def test_exr_preview_written_together(tmp_path, monkeypatch):
 
 def test_check_writable_probes_the_folder(tmp_path, monkeypatch):
     """A folder that exists but takes no file (root in /proc, a read-only mount: permission bits do
-    not tell) failed only after the render; the probe leaves nothing behind."""
+    not tell) failed only after the render; the probe (io._temporary's file) leaves nothing behind."""
     io.check_writable(str(tmp_path / "x.exr"), "--output")
     assert _listing(tmp_path) == []
     if os.path.isdir("/proc/self"):
@@ -404,7 +404,7 @@ def test_check_writable_probes_the_folder(tmp_path, monkeypatch):
     real_open = os.open
 
     def refuse(path, *a, **k):
-        if ".vsgl-cl-probe-" in str(path):
+        if ".tmp" in str(path):   # io._temporary's names
             raise PermissionError(13, "Read-only file system")
         return real_open(path, *a, **k)
     monkeypatch.setattr(os, "open", refuse)

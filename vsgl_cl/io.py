@@ -22,12 +22,10 @@ def check_writable(path: str, field: str):
         raise ValueError(f"{field}: folder {d!r} does not exist")
     if os.path.isdir(path):
         raise ValueError(f"{field}: {path!r} is a folder")
-    probe = os.path.join(d, f".vsgl-cl-probe-{secrets.token_hex(4)}")
-    try:
-        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+    try:   # the empty temporary file an atomic write would start with, removed at once
+        os.unlink(_temporary(path))
     except OSError as e:
         raise ValueError(f"{field}: cannot write in folder {d!r}: {e.strerror or e}") from None
-    os.unlink(probe)
 
 
 NAME_MAX = 255   # bytes in one file name on Linux, macOS and Windows file systems
