@@ -73,14 +73,15 @@ def test_accuracy_outputs_are_replaced_together(tmp_path, monkeypatch):
 
 
 def test_flicker_references_share_their_random_numbers():
-    """bench's flicker references seed frame i with k 2^20 - i, so with the Renderer's seed + i
-    every frame draws the same random numbers: a light that does not move gives the same image
-    in every frame, where plain seeds give independent noise."""
+    """bench's flicker references draw every frame with the same random numbers: a light that does
+    not move gives the same image in every frame, where the Renderer's frames draw independent
+    noise (its reference key is (seed, frame))."""
     import copy
 
     import numpy as np
 
     import vsgl_cl
+    from vsgl_cl import bench
 
     path = SCENE_FILES[SCENE_IDS.index("cornell_glossy")]
     d = json.loads(open(path).read())
@@ -89,10 +90,13 @@ def test_flicker_references_share_their_random_numbers():
     d["animation"]["path"] = [d["animation"]["path"][0]]   # the light stays put
     s = vsgl_cl.load_scene(d, base_dir=os.path.dirname(path))
     with vsgl_cl.Renderer(s, reference_spp=4) as r:
-        same = [r.render("reference", frame=i, seed=(1 << 20) - i).aovs["indirect"] for i in (0, 1)]
-        plain = [r.render("reference", frame=i).aovs["indirect"] for i in (0, 1)]
+        same = bench._fixed_noise_references(r, [0, 1], 4, 1)
+        other = bench._fixed_noise_references(r, [0], 4, 2)
+        plain = [r.render("reference", frame=i, seed=1).aovs["indirect"].astype(np.float64) for i in (0, 1)]
     np.testing.assert_array_equal(same[0], same[1])
+    assert not np.array_equal(same[0], other[0])
     assert not np.array_equal(plain[0], plain[1])
+    np.testing.assert_allclose(same[0], plain[0], rtol=1e-6, atol=1e-7)   # frame 0 is the Renderer's (sums in float32 there)
 
 
 def test_bench_effects_checks_its_input_before_the_sweep(tmp_path, capsys, monkeypatch):

@@ -405,6 +405,11 @@ def test_seeded_and_independent_of_batching(cornell):
         assert np.array_equal(a[k], b[k]), k
     c = run(seed=4)
     assert not np.array_equal(a["indirect_diffuse"], c["indirect_diffuse"])
+    # (seed, frame) keys independent streams: seed + frame would make these two the same.
+    f1, s1 = run(seed=0, frame=1), run(seed=1, frame=0)
+    assert not np.array_equal(f1["indirect_diffuse"], s1["indirect_diffuse"])
+    assert not np.array_equal(f1["indirect_diffuse"], run(seed=0)["indirect_diffuse"])
+    assert np.array_equal(run(seed=1)["indirect_diffuse"], s1["indirect_diffuse"])   # frame key 0 by default
     # Samples consume the Generator in (sample, pixel) order whatever the batch size; only the
     # order of the float64 sums changes.
     for batch in (1, 5):
@@ -465,8 +470,19 @@ def test_animated_frame_and_few_samples(cornell):
     assert np.any(two["indirect_stderr"] > 0)
 
 
+def test_renderer_keys_the_reference_with_seed_and_frame(cornell):
+    """Renderer.render("reference", frame=i, seed=s) draws render_reference's (s, i) numbers."""
+    r, _ = cornell
+    sc = r.scene.animated(2)
+    want = reference.render_reference(r, sc, raycast.render_gbuffer(sc, r.tracer), 4, seed=5, frame=2)
+    got = r.render("reference", frame=2, reference_spp=4, seed=5)
+    assert np.array_equal(got.aovs["indirect_diffuse"], want["indirect_diffuse"])
+    assert np.array_equal(got.aovs["indirect_glossy"], want["indirect_glossy"])
+
+
 @pytest.mark.parametrize("kw,field", [({"spp": 0}, "spp"), ({"spp": 2.5}, "spp"), ({"spp": 4, "batch": 0}, "batch"),
-                                      ({"spp": 4, "seed": -1}, "seed")])
+                                      ({"spp": 4, "seed": -1}, "seed"), ({"spp": 4, "seed": True}, "seed"),
+                                      ({"spp": 4, "frame": -1}, "frame"), ({"spp": 4, "frame": 1.0}, "frame")])
 def test_bad_arguments(kw, field, cornell):
     r, gb = cornell
     with pytest.raises(ValueError, match=field):

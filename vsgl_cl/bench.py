@@ -253,13 +253,7 @@ def _flicker(scene, r, spp, frames, quick, log):
     spp_f = max(16, spp // 4)
     log(f"  flicker: {frames} frames, two references at {spp_f} spp ...")
 
-    def references(k):
-        """Every frame's reference drawn with the same random numbers (the Renderer seeds frame i
-        with seed + i: seed = k 2^20 - i), so their noise changes little from frame to frame: with
-        a new seed per frame it was ~73% of the best row's flicker index on cornell_glossy."""
-        return [r.render("reference", frame=int(i), reference_spp=spp_f, seed=(k << 20) - int(i))
-                .aovs["indirect"].astype(np.float64) for i in idx]
-
+    references = lambda k: _fixed_noise_references(r, idx, spp_f, k)
     refs = references(1)
     # a perfect method's flicker index against refs is the reference's own noise: a second sequence
     # of other random numbers against refs measures it times sqrt(2) (independent, equal noise)
@@ -281,6 +275,24 @@ def _flicker(scene, r, spp, frames, quick, log):
     ref_flicker = metrics.flicker_index(refs, [np.zeros_like(x) + x.mean() for x in refs])
     return {"frames": [int(i) for i in idx], "reference_spp": spp_f, "rows": rows,
             "reference_change": ref_flicker, "noise_floor": floor}
+
+
+
+def _fixed_noise_references(r, frames, spp, seed):
+    """The references of `frames` (float64 (H, W, 3) indirect light each), every frame drawn with
+    the same random numbers (reference key (seed, 0); the Renderer keys frame i with (seed, i)), so
+    their noise changes little from frame to frame: with other numbers per frame it was ~73% of the
+    best row's flicker index on cornell_glossy."""
+    from . import raycast, reference
+
+    out = []
+    for i in frames:
+        sc = r.scene.animated(int(i))
+        res = reference.render_reference(r, sc, raycast.render_gbuffer(sc, r.tracer), spp, seed=seed, frame=0,
+                                         strategy=r.options["reference_strategy"],
+                                         light_paths=r.options["reference_light_paths"])
+        out.append(res["indirect_diffuse"].astype(np.float64) + res["indirect_glossy"])
+    return out
 
 
 def _single_runs(res: dict) -> str:

@@ -122,7 +122,9 @@ al.'s parallel formula in float64, giving the standard error of the mean
 sqrt(M2 / (N (N - 1))). With spp = 1 no variance can be estimated; indirect_stderr is then the
 magnitude of the single sample (100 %), a placeholder that marks the image as unconverged.
 
-Random numbers: three numpy Generators, seeded (seed), (seed, 1) and (seed, 2): the first gives
+Random numbers: three numpy Generators, SeedSequence(seed, spawn_key=(frame, k)) for k = 0, 1, 2
+(numpy's keys for independent streams: every (seed, frame) pair draws its own numbers; seeding
+with seed + frame, as the Renderer did, made frame 1 at seed 0 frame 0 at seed 1): the first gives
 five uniforms per sample of each valid pixel (the camera vertex's sub-pixel position, then C's
 direction), the second three per sample of each valid pixel (A), the third five per light path
 (L), each in (sample, pixel or path) order, so the samples do not depend on the batch size.
@@ -165,13 +167,16 @@ _TINY = 1e-300
 
 
 def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: bool = False,
-                     batch: int | None = None, strategy: str = "mis", light_paths: int | None = None) -> dict:
+                     batch: int | None = None, strategy: str = "mis", light_paths: int | None = None,
+                     frame: int = 0) -> dict:
     """One-bounce indirect light by Monte Carlo path tracing (module docstring).
 
     renderer: a vsgl_cl.Renderer (its runtime, tracer and packed material table are used);
     scene: the Scene being rendered (possibly an animation frame of renderer.scene: its lights and
     camera are used, the geometry and materials are the renderer's); gbuf: the camera
-    raycast.GBuffer of scene.camera. spp: samples per pixel, >= 1; seed: of the numpy Generators;
+    raycast.GBuffer of scene.camera. spp: samples per pixel, >= 1; seed and frame (integers >= 0):
+    the key of the numpy Generators (module docstring), so frames of one seed draw independent
+    numbers and a fixed frame key draws the same ones for every frame;
     progress: show a tqdm bar; batch: samples per pixel traced at once (None: about
     RAYS_PER_BATCH rays per batch). strategy: "mis" (camera, lit-point and light-tracing samples
     combined by the balance heuristic), "camera" (the camera strategy alone, the former
@@ -188,8 +193,9 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
     spp = _count("spp", spp)
     if batch is not None:
         batch = _count("batch", batch)
-    if not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    for name, x in (("seed", seed), ("frame", frame)):
+        if isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, np.integer)) or x < 0:
+            raise ValueError(f"{name}: must be an integer >= 0, got {x!r}")
     if strategy not in STRATEGIES:
         raise ValueError(f"strategy: must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
     if light_paths is not None:
@@ -225,9 +231,9 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
                 m_paths = light_paths or max(1, int(round(LIGHT_PATHS_PER_PIXEL * npx)))
             ctx = _Context(renderer, px, mats, lights, m_paths, use_a="A" in use and lights.total > 0,
                            light_only=strategy == "light")
-            rng = np.random.default_rng(seed)
-            rng_a = np.random.default_rng([seed, 1])   # lit points and light paths: their own streams
-            rng_l = np.random.default_rng([seed, 2])
+            # camera samples, lit points, light paths: their own streams
+            rng, rng_a, rng_l = (np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(frame), k)))
+                                 for k in range(3))
             b = batch or max(1, min(spp, RAYS_PER_BATCH // ((3 if ctx.use_a else 2) * npx + m_paths)))
             sum_d = np.zeros((npx, 3))
             sum_s = np.zeros((npx, 3))

@@ -104,7 +104,7 @@ class Renderer:
             from . import reference
 
             t2 = time.perf_counter()
-            res = reference.render_reference(self, scene, gbuf, opts["reference_spp"], seed=opts["seed"] + (frame or 0),
+            res = reference.render_reference(self, scene, gbuf, opts["reference_spp"], seed=opts["seed"], frame=frame or 0,
                                              progress=progress, strategy=opts["reference_strategy"],
                                              light_paths=opts["reference_light_paths"])
             timings["reference"] = (time.perf_counter() - t2) * 1e3
