@@ -122,3 +122,62 @@ def test_bench_effects_checks_its_input_before_the_sweep(tmp_path, capsys, monke
         assert err.count("\n") == 1 and __import__("re").search(msg, err), err
         assert os.environ["PYOPENCL_CTX"] == "0"
     assert sorted(os.listdir(tmp_path)) == ["a-file", "d.json"]
+
+
+def test_bench_accuracy_checks_its_output_before_the_sweep(tmp_path, capsys, monkeypatch):
+    """An --out that is a file, a missing folder or one that takes no file fails at once, naming
+    --out (it failed after the whole sweep)."""
+    from vsgl_cl import bench
+
+    def sweep(*a, **k):
+        raise AssertionError("the sweep ran")
+    monkeypatch.setattr(bench, "accuracy_bench", sweep)
+    good = SCENE_FILES[SCENE_IDS.index("diffuse_only")]
+    afile = tmp_path / "a-file"
+    afile.write_text("x")
+    (tmp_path / "diffuse_only.png").mkdir()
+    for out, msg in ((afile, "--out: .*is not a folder"), (tmp_path / "missing", "--out: folder .*does not exist"),
+                     ("/proc", "--out: cannot write in folder"), (tmp_path, "--out: .*diffuse_only.png' is a folder")):
+        assert cli.main(["bench", "accuracy", good, "--quick", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and __import__("re").search(msg, err), err
+
+
+def test_quick_benchmarks_leave_the_committed_tables_alone(tmp_path, capsys, monkeypatch):
+    """--quick's default output folder is bench/results/quick/ (created), not bench/results/, and
+    the quick effects table says its RSMs were capped."""
+    from vsgl_cl import bench
+
+    row = {"scene": "s", "auto_ms": 1.0, "all_ms": 1.0, "saved_ms": 0.0, "speedup": 1.0, "max_diff_rel_peak": 0.0,
+           "skipped": []}
+    env = {"device": {"name": "d", "platform_version": "p"}, "vector_width": 16, "date": "today"}
+    seen = {}
+
+    def sweep(scenes, resolution=None, runs=5, progress=None):
+        seen["rsm"] = resolution
+        return {"environment": env, "runs": runs, "rsm_max": resolution, "rows": [row]}
+    monkeypatch.setattr(bench, "effects_bench", sweep)
+    monkeypatch.chdir(tmp_path)
+    good = SCENE_FILES[SCENE_IDS.index("diffuse_only")]
+    assert cli.main(["bench", "effects", good, "--quick"]) == 0
+    assert sorted(os.listdir(tmp_path / "bench" / "results")) == ["quick"]
+    assert sorted(os.listdir(tmp_path / "bench" / "results" / "quick")) == ["effects.json", "effects.md"]
+    md = (tmp_path / "bench" / "results" / "quick" / "effects.md").read_text()
+    assert seen["rsm"] == 32 and "RSMs of at most 32²" in md
+    assert cli.main(["bench", "effects", good]) == 0
+    assert "RSMs of at most" not in (tmp_path / "bench" / "results" / "effects.md").read_text()
+    capsys.readouterr()
+
+
+def test_shipped_scenes_are_package_data():
+    """bench's default scenes come from the package (vsgl_cl.scenes), which setup.py installs with
+    their meshes: every one is listed and loads."""
+    import vsgl_cl
+    from vsgl_cl import bench
+
+    found = bench.shipped_scenes()
+    assert [os.path.basename(p) for p in found] == sorted(os.path.basename(p) for p in SCENE_FILES)
+    for p in found:
+        assert vsgl_cl.load_scene(p).triangles.size > 0
+    setup = open(os.path.join(os.path.dirname(__file__), "..", "setup.py")).read()
+    assert '"vsgl_cl.scenes": ["*.json", "meshes/*.obj"]' in setup

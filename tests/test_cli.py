@@ -171,12 +171,12 @@ def test_render_writes_exr_and_png_and_prints_timings(capsys, scene_file, out_di
     img = layers["image"]
     assert img.shape == (16, 16, 3) and img.dtype == np.float32
     assert np.all(np.isfinite(img)) and img.max() > 0       # the spot lights the quad
-    np.testing.assert_array_equal(layers["direct"], img)     # method 'direct': image = direct
+    np.testing.assert_array_equal(layers["direct"] + layers["indirect"], img)   # the default method, vsgl
     with Image.open(out_dir / "r.png") as im:
         assert im.format == "PNG" and im.mode == "RGB" and im.size == (16, 16)
         assert np.asarray(im).max() > 0
     assert "timings (ms):" in out and "total" in out
-    assert "tiny" in out and "direct" in out
+    assert "tiny: vsgl on" in out and "VSGLs: 256 (fis)" in out
     assert f"wrote {exr}" in out
     assert err == ""
 
@@ -453,3 +453,59 @@ def test_bench_accuracy_errors_name_the_flag(capsys, scene_file, out_dir, flag, 
     assert rc == 2
     _assert_one_error_line(err, needle)
     assert _listing(out_dir) == []
+
+
+def test_boolean_flags_switch_the_scenes_options_both_ways(capsys, tmp_path, minimal_scene, out_dir, monkeypatch):
+    """--no-fast-math / --no-flush-subnormals turn off what a scene's render block turns on (the
+    flags could only turn them on; '--fast-math=false' was a usage error)."""
+    import vsgl_cl.renderer
+
+    seen = []
+
+    class Spy(vsgl_cl.renderer.Renderer):
+        def __init__(self, scene, device=None, **opts):
+            seen.append(opts)
+            super().__init__(scene, device, **opts)
+    monkeypatch.setattr(vsgl_cl.renderer, "Renderer", Spy)
+    minimal_scene["render"] = {"fast_math": True, "flush_subnormals": True, "rsm_resolution": 16, "vsgl_count": 8}
+    p = _write_scene(tmp_path, minimal_scene)
+    for flags, want in (([], None), (["--no-fast-math", "--no-flush-subnormals"], False),
+                        (["--fast-math", "--flush-subnormals"], True)):
+        rc, out, err = _run_inproc(capsys, ["render", p, "-q", "-o", out_dir / "x.exr", *flags])
+        assert rc == 0, err
+        got = seen[-1]
+        assert got.get("fast_math") is want and got.get("flush_subnormals") is want, (flags, got)
+
+
+def test_warnings_are_one_line_each_and_quiet_with_q(capsys, tmp_path, minimal_scene, out_dir):
+    """A scene that loads with a warning (degenerate triangles) prints 'warning: ...' naming the
+    object, not a Python warning with its source line; -q prints nothing."""
+    minimal_scene["objects"].append({"type": "quad", "origin": [0, 0, 0], "edge1": [1, 0, 0], "edge2": [0, 0, 0],
+                                     "material": minimal_scene["objects"][0]["material"]})
+    n = len(minimal_scene["objects"]) - 1
+    p = _write_scene(tmp_path, minimal_scene)
+    rc, out, err = _run_inproc(capsys, ["render", p, "-o", out_dir / "x.exr", "--method", "direct"])
+    assert rc == 0 and err == f"warning: dropped degenerate (zero-area) triangles: objects[{n}]: 2\n", err
+    rc, out, err = _run_inproc(capsys, ["render", p, "-q", "-o", out_dir / "y.exr", "--method", "direct"])
+    assert rc == 0 and out == "" and err == ""
+
+
+def test_render_prints_the_vsgl_count_mip_sampling_makes(capsys, scene_file, out_dir):
+    """--sampling mip takes whole pyramid levels: 100 asked of a 16^2 RSM gives its 8^2 level."""
+    rc, out, err = _run_inproc(capsys, ["render", scene_file, "-o", out_dir / "x.exr", "--rsm", "16",
+                                        "--vsgls", "100", "--sampling", "mip"])
+    assert rc == 0, err
+    assert "VSGLs: 64 (mip)" in out
+
+
+@pytest.mark.parametrize("edit,msg", [
+    (lambda d: d["camera"].update(resoluton=d["camera"].pop("resolution")),
+     r"camera\.resolution: is required \(unknown field 'resoluton'\)"),
+    (lambda d: d["lights"][0].update(look_at=d["lights"][0]["position"]),
+     r"lights\[0\]\.look_at: must differ from lights\[0\]\.position"),
+    (lambda d: d["lights"][0].update(intensity=[9, 9]), r"lights\[0\]\.intensity: must be a list of 3 numbers, got a list of 2")])
+def test_scene_errors_say_what_is_wrong(capsys, tmp_path, minimal_scene, out_dir, edit, msg):
+    edit(minimal_scene)
+    rc, out, err = _run_inproc(capsys, ["render", _write_scene(tmp_path, minimal_scene), "-o", out_dir / "x.exr"])
+    assert rc == 2
+    assert re.search(msg, _assert_one_error_line(err)), err

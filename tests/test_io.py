@@ -410,3 +410,18 @@ def test_check_writable_probes_the_folder(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "open", refuse)
     with pytest.raises(ValueError, match="^-o: cannot write in folder .*Read-only file system"):
         io.check_writable(str(tmp_path / "x.md"), "-o")
+
+
+def test_check_writable_refuses_names_the_rename_would_refuse(tmp_path):
+    """A file name past NAME_MAX bytes passed (the probe's temporary name is shortened to fit) and
+    the render failed at the final rename; a path that names a folder ('out/') passed too."""
+    with pytest.raises(ValueError, match=r"--output: file name longer than 255 bytes"):
+        io.check_writable(str(tmp_path / ("a" * 252 + ".exr")), "--output")
+    io.check_writable(str(tmp_path / ("a" * 251 + ".exr")), "--output")   # 255 bytes: fine
+    with pytest.raises(ValueError, match=r"--out: .* names a folder, not a file"):
+        io.check_writable(str(tmp_path / "sub") + os.sep, "--out")
+    afile = tmp_path / "f"
+    afile.write_text("x")
+    with pytest.raises(ValueError, match=r"-o: .*/f' is not a folder"):
+        io.check_writable(str(afile / "x.md"), "-o")
+    assert sorted(os.listdir(tmp_path)) == ["f"]

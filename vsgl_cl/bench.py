@@ -60,8 +60,15 @@ def environment(renderer) -> dict:
 
 
 def shipped_scenes() -> list[str]:
-    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    return sorted(glob.glob(os.path.join(here, "scenes", "*.json")))
+    """Paths of the shipped scenes (the package's `vsgl_cl.scenes`: a wheel's copy, or the
+    checkout's scenes/ folder). Raises FileNotFoundError when there are none."""
+    from .device import package_dir
+
+    d = package_dir("scenes", "cornell_glossy.json")
+    found = sorted(glob.glob(os.path.join(d, "*.json"))) if d else []
+    if not found:
+        raise FileNotFoundError("no shipped scenes found (vsgl_cl.scenes); pass scene files, or reinstall vsgl-cl")
+    return found
 
 
 def effects_bench(scenes=None, resolution=None, runs=5, progress=None) -> dict:
@@ -87,7 +94,7 @@ def effects_bench(scenes=None, resolution=None, runs=5, progress=None) -> dict:
                      "stages_all": {k: tb[k] for k in DEVICE_STAGES if k in tb}})
         if progress:
             progress(rows[-1])
-    return {"environment": env, "runs": runs, "rows": rows}
+    return {"environment": env, "runs": runs, "rsm_max": resolution, "rows": rows}
 
 
 def effects_markdown(result: dict) -> str:
@@ -95,7 +102,9 @@ def effects_markdown(result: dict) -> str:
     d = env["device"]
     lines = ["# Effects: device time with kernels specialised to the scene", "",
              f"Device: {d['name']} ({d['platform_version']}), VW = {env['vector_width']}, {env['date']}. "
-             f"Method `vsgl` at each scene's defaults; median of {result['runs']} warm renders; device time "
+             f"Method `vsgl` at each scene's defaults"
+             + (f" but RSMs of at most {result['rsm_max']}² (quick)" if result.get("rsm_max") else "")
+             + f"; median of {result['runs']} warm renders; device time "
              "= the sum of the profiled OpenCL stages. `max diff` is the largest pixel difference between "
              "the two images over the peak.", "",
              "| scene | auto (ms) | all (ms) | saved (ms) | all / auto | max diff | skipped |",
@@ -228,6 +237,8 @@ def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None
             else:
                 score = metrics.score(img, ref)
             score["nonfinite_pixels"] = bad
+            if f.vsgls is not None and opts.get("vsgl_count", len(f.vsgls)) != len(f.vsgls):   # mip: whole levels
+                label = label.replace(f"N={opts['vsgl_count']}", f"N={len(f.vsgls)} (of {opts['vsgl_count']} asked)")
             row = {"label": label, "family": family, "method": method, "options": opts,
                    "device_ms": t["device"], "total_ms": t["total"], "runs": n_runs,
                    "stages": {k: v for k, v in t.items() if k not in ("device", "total")}, **score}

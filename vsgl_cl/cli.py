@@ -7,6 +7,7 @@ import argparse
 import os
 import re
 import sys
+import warnings
 
 from .scene import (DIFFUSE_EMISSIONS, DIFFUSE_METHODS, GLOSSY_METHODS, REFERENCE_STRATEGIES, RESOLUTION_MAX,
                     SAMPLING_MODES, SceneError, validate_options)
@@ -17,6 +18,12 @@ _FLAGS = {"rsm_resolution": "--rsm", "vsgl_count": "--vsgls", "vsgl_sampling": "
           "reference_spp": "--spp", "reference_strategy": "--reference-strategy",
           "seed": "--seed", "fast_math": "--fast-math", "flush_subnormals": "--flush-subnormals",
           "effects": "--effects"}
+
+
+def _results_dir(quick: bool) -> str:
+    """The bench commands' default output folder; --quick's is another, so smoke tests leave the
+    committed full tables alone."""
+    return os.path.join("bench", "results", *(("quick",) if quick else ()))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,13 +78,16 @@ def build_parser() -> argparse.ArgumentParser:
                                    "layer per AOV (direct.R, indirect.R, ...).")
     r.add_argument("scene", help="scene JSON file (see scenes/)")
     r.add_argument("-o", "--output", default=None, help="output .exr or .png (default: SCENE_NAME.exr)")
-    r.add_argument("--method", choices=IMPLEMENTED_METHODS, default=None, help="rendering method (default: direct)")
+    r.add_argument("--method", choices=IMPLEMENTED_METHODS, default=None,
+                   help="rendering method (default: the scene's render.method, else vsgl)")
     r.add_argument("--device", default=None, help="OpenCL device: 'P:D' from `vsgl-cl devices`, 'cpu', 'gpu' "
                                                   "or a name substring (default: PYOPENCL_CTX, else the fastest CPU)")
     r.add_argument("--png", action="store_true", help="also write a tone-mapped PNG preview beside the EXR")
     r.add_argument("--resolution", type=_resolution, default=None, metavar="N|WxH",
                    help="image size, overriding the scene camera's (e.g. 64 for a quick preview)")
-    r.add_argument("--vsgls", type=_positive, default=None, help="VSGL count (vsgl_count)")
+    r.add_argument("--vsgls", type=_positive, default=None,
+                   help="VSGL count (vsgl_count; --sampling mip takes the finest whole pyramid level with at most "
+                        "N texels over all RSM faces, two takes 2 per light)")
     r.add_argument("--rsm", type=_positive, default=None, help="RSM resolution per face (power of two)")
     r.add_argument("--sampling", choices=SAMPLING_MODES, default=None, help="VSGL sampling mode")
     r.add_argument("--diffuse", choices=DIFFUSE_METHODS, default=None, help="SG diffuse method")
@@ -89,8 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the reference's estimator: camera + lit points + light tracing by MIS (default), or "
                         "the camera strategy alone, or light tracing for near-mirror lobes with the camera strategy")
     r.add_argument("--seed", type=int, default=None, help="random seed")
-    r.add_argument("--fast-math", action="store_true", default=None, help="build with -cl-fast-relaxed-math")
-    r.add_argument("--flush-subnormals", action="store_true", default=None,
+    r.add_argument("--fast-math", action=argparse.BooleanOptionalAction, default=None,
+                   help="build with -cl-fast-relaxed-math (--no-fast-math: without, whatever the scene says)")
+    r.add_argument("--flush-subnormals", action=argparse.BooleanOptionalAction, default=None,
                    help="build with -cl-denorms-are-zero: ~1.2x faster shading on x86 CPUs, values below "
                         "FLT_MIN flushed to zero (no gradual underflow)")
     r.add_argument("--effects", choices=("auto", "all"), default=None, help="specialise kernels to the scene (auto) or not")
@@ -104,8 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Time method vsgl with effects=auto and effects=all on every shipped scene.")
     e.add_argument("scenes", nargs="*", help="scene files (default: every shipped scene)")
     e.add_argument("--quick", action="store_true", help="RSM 32 and 3 runs (seconds, for a smoke test)")
-    e.add_argument("--out", default="bench/results/effects", help="output stem for .md and .json "
-                   "(default: bench/results/effects)")
+    e.add_argument("--out", default=None, help="output stem for .md and .json (default: bench/results/effects, "
+                   "--quick: bench/results/quick/effects, so a smoke test leaves the committed table alone)")
     e.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     acc = bsub.add_parser("accuracy", help="accuracy versus time against the path-traced reference",
                           description="Sweep VSGL count, sampling, RSM resolution, SG methods, fast_math, flush_subnormals and the "
@@ -116,7 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     acc.add_argument("--res", type=_side, default=None, help="image resolution (default 64, quick 32)")
     acc.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel (default 1024)")
     acc.add_argument("--frames", type=_positive, default=None, help="animation frames for flicker (default 8)")
-    acc.add_argument("--out", default="bench/results", help="output folder (default bench/results)")
+    acc.add_argument("--out", default=None, help="output folder (default bench/results, --quick: "
+                     "bench/results/quick, created if missing)")
     acc.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     kb = bsub.add_parser("kernels", help="throughput of every device stage and the performance ratios",
                          description="Measure mip reduction, VSGL generation, VSGL shading, VPL gather, direct "
@@ -183,6 +195,8 @@ def _render(a) -> int:
         dev = frame.device
         print(f"{scene.name}: {frame.method} on {dev['name']} ({dev['platform_version']})")
         print(frame.effects.summary())
+        if frame.vsgls is not None:
+            print(f"VSGLs: {len(frame.vsgls)} ({frame.options['vsgl_sampling']})")
         print("timings (ms): " + ", ".join(f"{k} {v:.2f}" for k, v in frame.timings.items()))
         print(f"wrote {out}" + (f" and {os.path.splitext(out)[0]}.png" if a.png and ext == ".exr" else ""))
     return 0
@@ -242,36 +256,44 @@ def _bench_run(a) -> int:
                     fh.write(md)
             print(f"wrote {a.output}", file=sys.stderr)
     elif a.bench == "effects":
+        from .io import check_writable
         from .scene import load_scene
 
-        # bad input fails here, before any work: every scene, and the output stem's folder and files
-        scenes = [load_scene(s) for s in a.scenes] if a.scenes else None
-        d = os.path.dirname(a.out) or "."
-        if os.path.exists(d) and not os.path.isdir(d):
-            raise ValueError(f"--out: {d!r} is not a folder")
-        for p in (a.out + ".json", a.out + ".md"):
-            if os.path.isdir(p):
-                raise ValueError(f"--out: {p!r} is a folder")
+        # bad input fails here, before any work: every scene, and the output stem's files
+        scenes = [load_scene(s) for s in a.scenes] if a.scenes else [load_scene(s) for s in bench.shipped_scenes()]
+        out = a.out or os.path.join(_results_dir(a.quick), "effects")
+        if a.out is None:
+            os.makedirs(os.path.dirname(out), exist_ok=True)
+        for p in (out + ".json", out + ".md"):
+            check_writable(p, "--out")
         res = bench.effects_bench(scenes, resolution=32 if a.quick else None, runs=3 if a.quick else 5,
                                   progress=lambda r: print(f"  {r['scene']}: auto {r['auto_ms']:.1f} ms, "
                                                            f"all {r['all_ms']:.1f} ms", flush=True))
         md = bench.effects_markdown(res)
-        bench.write_results(a.out, res, md)
+        bench.write_results(out, res, md)
         print(md)
-        print(f"wrote {a.out}.md and {a.out}.json")
+        print(f"wrote {out}.md and {out}.json")
     elif a.bench == "accuracy":
+        from .io import check_writable
         from .scene import load_scene
 
-        load_scene(a.scene)   # bad input fails here, before any work
+        scene = load_scene(a.scene)   # bad input fails here, before any work
         _check_flags({"reference_spp": a.spp} if a.spp is not None else {})
-        if not os.path.isdir(a.out):
-            raise ValueError(f"--out: folder {a.out!r} does not exist")
+        out = a.out or _results_dir(a.quick)
+        if a.out is None:
+            os.makedirs(out, exist_ok=True)
+        if os.path.exists(out) and not os.path.isdir(out):
+            raise ValueError(f"--out: {out!r} is not a folder")
+        if not os.path.isdir(out):
+            raise ValueError(f"--out: folder {out!r} does not exist")
+        stem = os.path.join(out, file_stem(scene.name))
+        for ext in (".json", ".md", ".png"):
+            check_writable(stem + ext, "--out")
         try:   # the plot is written last: fail before the sweep, in one line
             bench.require_matplotlib()
         except RuntimeError as e:
             raise ValueError(str(e)) from None
         res = bench.accuracy_bench(a.scene, quick=a.quick, resolution=a.res, spp=a.spp, frames=a.frames)
-        stem = os.path.join(a.out, file_stem(res["scene"]))
         md = bench.accuracy_markdown(res)
         bench.write_results(stem, res, md, bench.accuracy_figure(res))
         print(md)
@@ -296,7 +318,10 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         a = parser.parse_args(argv)
-        return {"render": _render, "devices": _devices, "bench": _bench}[a.command](a)
+        with warnings.catch_warnings():   # "warning: ..." lines (e.g. SceneWarning), none with -q
+            warnings.showwarning = lambda message, *_: None if getattr(a, "quiet", False) else \
+                print(f"warning: {message}", file=sys.stderr)
+            return {"render": _render, "devices": _devices, "bench": _bench}[a.command](a)
     except (_UsageError, SceneError, ValueError, DeviceError) as e:
         msg = str(e).strip().splitlines()
         print(f"error: {msg[0] if msg else type(e).__name__}", file=sys.stderr)

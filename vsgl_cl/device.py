@@ -28,18 +28,24 @@ class DeviceError(RuntimeError):
         self.build_log = build_log
 
 
-def kernel_dir() -> str:
-    """The folder holding the .cl/.h sources: the package's `cl_kernels` (wheel, editable or checkout)."""
+def package_dir(name: str, marker: str) -> str | None:
+    """The folder of the package's data `vsgl_cl.<name>` (cl_kernels, scenes), mapped from the
+    checkout's <name>/ in wheels and editable installs, holding `marker`; None if not found."""
     try:
-        d = resources.files("vsgl_cl.cl_kernels")
-        path = os.fspath(d)
-        if os.path.isfile(os.path.join(path, "common.h")):
+        path = os.fspath(resources.files(f"vsgl_cl.{name}"))
+        if os.path.isfile(os.path.join(path, marker)):
             return path
     except (ModuleNotFoundError, TypeError):
         pass
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "cl_kernels")
-    if os.path.isfile(os.path.join(here, "common.h")):
-        return here
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), name)
+    return here if os.path.isfile(os.path.join(here, marker)) else None
+
+
+def kernel_dir() -> str:
+    """The folder holding the .cl/.h sources: the package's `cl_kernels` (wheel, editable or checkout)."""
+    d = package_dir("cl_kernels", "common.h")
+    if d:
+        return d
     raise DeviceError("cannot find the OpenCL kernel sources (cl_kernels/); reinstall vsgl-cl")
 
 

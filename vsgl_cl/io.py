@@ -18,10 +18,16 @@ def check_writable(path: str, field: str):
     not tell, e.g. root in /proc or on a read-only mount), and it is no folder. For checks before
     long work, so it fails first."""
     d = os.path.dirname(os.path.abspath(path))
+    if os.path.exists(d) and not os.path.isdir(d):
+        raise ValueError(f"{field}: {d!r} is not a folder")
     if not os.path.isdir(d):
         raise ValueError(f"{field}: folder {d!r} does not exist")
     if os.path.isdir(path):
         raise ValueError(f"{field}: {path!r} is a folder")
+    if not os.path.basename(path):
+        raise ValueError(f"{field}: {path!r} names a folder, not a file")
+    if len(os.fsencode(os.path.basename(path))) > NAME_MAX:   # the temporary name is shortened to fit, the output's is not
+        raise ValueError(f"{field}: file name longer than {NAME_MAX} bytes: {os.path.basename(path)[:40]!r}...")
     try:   # the empty temporary file an atomic write would start with, removed at once
         os.unlink(_temporary(path))
     except OSError as e:
