@@ -432,7 +432,7 @@ def test_missing_scene_file(tmp_path):
 def test_top_level_not_an_object(tmp_path):
     p = tmp_path / "list.json"
     p.write_text("[1, 2, 3]")
-    with pytest.raises(SceneError, match="must be an object"):
+    with pytest.raises(SceneError, match=r"list\.json: must be a JSON object, got a list of 3$"):
         load_scene(p)
 
 
@@ -712,7 +712,8 @@ def test_degenerate_triangles_dropped_with_warning(minimal_scene, tmp_path):
     minimal_scene["objects"].append({"type": "quad", "origin": [0, 1, 0], "edge1": [1, 0, 0],
                                      "edge2": [2, 0, 0], "material": "white"})
     minimal_scene["objects"].append(_mesh(tmp_path, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 2\n"))
-    with pytest.warns(UserWarning, match=r"dropped 3 degenerate"):
+    n = len(minimal_scene["objects"])
+    with pytest.warns(UserWarning, match=rf"degenerate.*: objects\[{n - 2}\]: 2, objects\[{n - 1}\]: 1$"):
         s = load_scene(minimal_scene)
     assert s.triangles.shape == (3, 3, 3)
     assert s.normals.shape == (3, 3, 3) and s.tri_material.shape == (3,)

@@ -886,3 +886,24 @@ def test_diffuse_emission_ratio_is_finite_for_any_lobe():
         sgmath.diffuse_emission_ratio([0.5], [-1.0])
     with pytest.raises(ValueError, match="cos_theta"):
         sgmath.diffuse_emission_ratio([1.5], [1.0])
+
+
+def test_empty_inputs_give_empty_results():
+    """No points: empty arrays of the documented shapes, not an error from a 0-byte buffer."""
+    from vsgl_cl.generate import Lobe, VSGLSet
+
+    z3, z = np.zeros((0, 3)), np.zeros(0)
+    b = sgmath.brdf(z3, z3, z3, [0.5] * 3, [0.1] * 3, 0.5)
+    assert b.shape == (0, 3) and b.dtype == np.float32
+    assert sgmath.sg_integral(z).shape == (0,)
+    assert sgmath.sg_clamped_cosine_integral(np.zeros((0, 2)), 1.0).shape == (0, 2)
+    ax, lam, la = sgmath.sg_product(z3, z, z3, z)
+    assert ax.shape == (0, 3) and lam.shape == la.shape == (0,)
+    assert sgmath.sg_product_integral(z3, z, z3, z).shape == (0,)
+    one = lambda: Lobe(np.array([[0, 0, 1.0]], np.float32), np.ones(1, np.float32), np.ones((1, 3), np.float32))
+    vs = VSGLSet(np.zeros((1, 3), np.float32), np.full(1, 0.01, np.float32), one(), one())
+    assert sgmath.shade_points(vs, z3, z3, z3, [0.5] * 3, [0.1] * 3, 0.5).shape == (0, 3)
+    d, s = sgmath.shade_points(vs, z3, z3, z3, [0.5] * 3, [0.1] * 3, 0.5, split=True)
+    assert d.shape == s.shape == (0, 3)
+    with pytest.raises(ValueError, match="wi"):   # shapes are still checked
+        sgmath.brdf(z3, np.zeros((1, 3)), z3, [0.5] * 3, [0.1] * 3, 0.5)

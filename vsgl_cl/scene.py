@@ -48,6 +48,10 @@ class SceneError(ValueError):
     """An invalid scene: the message starts with the JSON path of the offending field."""
 
 
+class SceneWarning(UserWarning):
+    """A scene that loads, changed: degenerate triangles dropped (the message names the objects)."""
+
+
 # --------------------------------------------------------------------------- checks
 def _fail(path: str, what: str):
     raise SceneError(f"{path}: {what}" if path else what)
@@ -90,7 +94,8 @@ def _int(v, path, lo=None, hi=None) -> int:
 
 def _vec(v, path, n=3, **bounds) -> np.ndarray:
     if not isinstance(v, (list, tuple)) or len(v) != n:
-        _fail(path, f"must be a list of {n} numbers, got {_describe(v)}")
+        got = f"a list of {len(v)}" if isinstance(v, (list, tuple)) else _describe(v)
+        _fail(path, f"must be a list of {n} numbers, got {got}")
     return np.array([_num(x, f"{path}[{i}]", **bounds) for i, x in enumerate(v)], dtype=np.float64)
 
 
@@ -123,10 +128,11 @@ def _bool(v, path) -> bool:
 def _dict(v, path, required=(), optional=()) -> Mapping[str, Any]:
     if not isinstance(v, Mapping):
         _fail(path, f"must be an object, got {_describe(v)}")
-    for k in required:
-        if k not in v:
-            _fail(_join(path, k), "is required")
     allowed = set(required) | set(optional)
+    for k in required:
+        if k not in v:   # a misspelt required field: name the unknown one too
+            extra = [repr(x) for x in v if x not in allowed]
+            _fail(_join(path, k), "is required" + (f" (unknown field {', '.join(extra)})" if extra else ""))
     for k in v:
         if k not in allowed:
             _fail(_join(path, k), f"unknown field (expected one of {', '.join(sorted(allowed))})")
@@ -330,7 +336,7 @@ def validate_options(opts: Mapping[str, Any], path: str = "render", error=SceneE
 
 
 DEFAULT_OPTIONS = {
-    "method": "direct",
+    "method": "vsgl",   # the paper's method; "direct" for direct light alone
     "rsm_resolution": 128,
     "vsgl_count": 256,
     "vsgl_sampling": "fis",
@@ -525,6 +531,9 @@ def load_scene(src, base_dir=None) -> Scene:
 
 
 def _parse(d, base, source) -> Scene:
+    if not isinstance(d, Mapping):
+        _fail(f"{source}" if source else "scene", "must be a JSON object, got " +
+              (f"a list of {len(d)}" if isinstance(d, (list, tuple)) else _describe(d)))
     _dict(d, "", required=("format", "camera", "materials", "lights", "objects"),
           optional=("name", "description", "render", "animation"))
     if d["format"] != 1 or isinstance(d["format"], bool):
@@ -604,7 +613,10 @@ def _lights(ls):
             if "direction" in L:
                 axis = _unit(_vec(L["direction"], f"{p}.direction"), f"{p}.direction")
             else:
-                axis = _unit(_position(L["look_at"], f"{p}.look_at") - pos, f"{p}.look_at")
+                at = _position(L["look_at"], f"{p}.look_at")
+                if np.array_equal(at, pos):
+                    _fail(f"{p}.look_at", f"must differ from {p}.position")
+                axis = _unit(at - pos, f"{p}.look_at")
             inten = _intensity(L["intensity"], f"{p}.intensity")
             cutoff = _num(L["cutoff_deg"], f"{p}.cutoff_deg", 0, 90, lo_open=True, hi_open=True)
             beam = _num(L.get("beam_deg", 0.75 * cutoff), f"{p}.beam_deg", 0, cutoff)
@@ -624,7 +636,7 @@ def _objects(objs, mat_index, base):
     if not isinstance(objs, list) or not objs:
         _fail("objects", "must be a non-empty list")
     all_t, all_n, all_m = [], [], []
-    dropped = 0
+    dropped = []   # "objects[i]: count" of each object that lost triangles
     for i, o in enumerate(objs):
         p = f"objects[{i}]"
         if not isinstance(o, Mapping):
@@ -663,7 +675,8 @@ def _objects(objs, mat_index, base):
         fn, area2 = _face_normals(tris)
         edge = np.max(np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2), axis=1)
         keep = area2 > 1e-10 * edge ** 2
-        dropped += int((~keep).sum())
+        if not keep.all():
+            dropped.append(f"{p}: {int((~keep).sum())}")
         if normals is None:
             normals = np.repeat(fn[:, None, :], 3, axis=1)
         else:
@@ -672,7 +685,7 @@ def _objects(objs, mat_index, base):
         all_n.append(normals[keep])
         all_m.append(np.full(int(keep.sum()), mat_index[m], np.int32))
     if dropped:
-        warnings.warn(f"dropped {dropped} degenerate (zero-area) triangle(s)", stacklevel=4)
+        warnings.warn(f"dropped degenerate (zero-area) triangles: {', '.join(dropped)}", SceneWarning, stacklevel=4)
     tris = np.concatenate(all_t)
     if len(tris) == 0:
         _fail("objects", "no triangle is left after dropping degenerate ones")

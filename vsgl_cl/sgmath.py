@@ -49,6 +49,8 @@ def brdf(normal, wi, wo, diffuse, specular, roughness, smith="correlated") -> np
     r = _col("roughness", np.reshape(roughness, (-1,)), N, 0, 1)
     if smith not in ("correlated", "separable"):
         raise ValueError(f"smith: must be 'correlated' or 'separable', got {smith!r}")
+    if N == 0:   # no work-items, no buffers of 0 bytes
+        return np.zeros((0, 3), np.float32)
     mats = np.zeros((N, 2, 4), np.float32)
     mats[:, 0, :3], mats[:, 0, 3] = kd, np.maximum(r * r, np.float32(2.0 ** -31))
     mats[:, 1, :3], mats[:, 1, 3] = ks, float(smith == "separable")
@@ -82,6 +84,8 @@ def _scalar_op(op: str, a, b=None, names=("x", "y")):
         if not np.all(np.isfinite(v)):
             raise ValueError(f"{name}: must be finite")
     shape = a.shape
+    if a.size == 0:
+        return np.zeros(shape, np.float32)
     a, b = a.reshape(-1), b.reshape(-1)
     rt = runtime()
     n = len(a)
@@ -160,6 +164,8 @@ def _two_lobes(axis1, lam1, axis2, lam2):
     a2 = _vec3("axis2", axis2, n)
     l1 = _col("lam1", np.reshape(lam1, (-1,)), n, 0)
     l2 = _col("lam2", np.reshape(lam2, (-1,)), n, 0)
+    if n == 0:
+        return None, 0, 0, None
     rt = runtime()
     npad = rt.padded(n)
     pad1 = lambda v: rt.buffer(np.concatenate([v, np.zeros(npad - n, np.float32)]))
@@ -169,6 +175,8 @@ def _two_lobes(axis1, lam1, axis2, lam2):
 def sg_product(axis1, lam1, axis2, lam2):
     """G1 G2 = exp(log_amplitude) G(axis, lam) (§1.4) -> (axis (N,3), lam (N,), log_amplitude (N,))."""
     rt, n, npad, lobes = _two_lobes(axis1, lam1, axis2, lam2)
+    if n == 0:
+        return np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.float32)
     ax, lam, la = rt.buffer(nbytes=npad * 12), rt.buffer(nbytes=npad * 4), rt.buffer(nbytes=npad * 4)
     rt.run("probe", rt.kernel("probe", "probe_sg_product"), (npad // rt.vw,), None, np.int32(npad), *lobes, ax, lam, la,
            guarded=True)
@@ -181,6 +189,8 @@ def sg_product_integral(axis1, lam1, axis2, lam2, approximate: bool = False) -> 
     """Integral of G(w; axis1, lam1) G(w; axis2, lam2) over the sphere (§1.5): exact (default) or
     the Iwasaki et al. 2012 sharp-lobe approximation."""
     rt, n, npad, lobes = _two_lobes(axis1, lam1, axis2, lam2)
+    if n == 0:
+        return np.zeros(0, np.float32)
     out = rt.buffer(nbytes=npad * 4)
     rt.run("probe", rt.kernel("probe", "probe_sg_product_integral"), (npad // rt.vw,), None, np.int32(npad),
            np.int32(bool(approximate)), *lobes, out, guarded=True)
@@ -214,11 +224,14 @@ def shade_points(vsgls, positions, normals, view_dirs, diffuse, specular, roughn
     n = len(x)
     nrm, v = _vec3("normals", normals, n), _vec3("view_dirs", view_dirs, n)
     for name, a in (("normals", nrm), ("view_dirs", v)):
-        if n and np.any(np.abs(np.linalg.norm(a, axis=1) - 1) > 1e-3):
+        if np.any(np.abs(np.linalg.norm(a, axis=1) - 1) > 1e-3):
             raise ValueError(f"{name}: must be unit vectors")
     kd = _col("diffuse", np.reshape(diffuse, (-1, 3)), n, 0, 1)
     ks = _col("specular", np.reshape(specular, (-1, 3)), n, 0, 1)
     r = _col("roughness", np.reshape(roughness, (-1,)), n, 0, 1)
+    if n == 0:
+        z = np.zeros((0, 3), np.float32)
+        return (z, z.copy()) if split else z
     rt = runtime()
     npad = rt.padded(n)
     mats = np.zeros((n, 2, 4), np.float32)
@@ -231,7 +244,7 @@ def shade_points(vsgls, positions, normals, view_dirs, diffuse, specular, roughn
     from .shading import shade
 
     rec = vsgls.pack() if len(vsgls) else np.zeros((5, 4), np.float32)
-    d, s = shade(rt, gb, rt.buffer(mats.reshape(-1, 4) if n else np.zeros((2, 4), np.float32)), rt.buffer(rec),
+    d, s = shade(rt, gb, rt.buffer(mats.reshape(-1, 4)), rt.buffer(rec),
                  len(vsgls), shading_defines({"diffuse_method": diffuse_method, "glossy_method": glossy_method,
                                   "diffuse_emission": diffuse_emission}))
     out_d = rt.unsoa(rt.read(d, (3 * npad,)), n)
