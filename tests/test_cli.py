@@ -509,3 +509,35 @@ def test_scene_errors_say_what_is_wrong(capsys, tmp_path, minimal_scene, out_dir
     rc, out, err = _run_inproc(capsys, ["render", _write_scene(tmp_path, minimal_scene), "-o", out_dir / "x.exr"])
     assert rc == 2
     assert re.search(msg, _assert_one_error_line(err)), err
+
+
+def test_every_render_flag_reaches_the_renderer(capsys, scene_file, out_dir, monkeypatch):
+    """Each flag arrives as its option (a dropped one rendered the scene's default silently)."""
+    import vsgl_cl.renderer
+
+    seen = {}
+
+    class Spy(vsgl_cl.renderer.Renderer):
+        def __init__(self, scene, device=None, **opts):
+            seen["opts"] = opts
+            super().__init__(scene, device, **opts)
+
+        def render(self, method=None, frame=None, progress=False, **over):
+            seen["method"] = method
+            return super().render("direct", frame, progress, **over)   # fast: the options are what is tested
+    monkeypatch.setattr(vsgl_cl.renderer, "Renderer", Spy)
+    flags = ["--method", "reference", "--rsm", "32", "--vsgls", "7", "--sampling", "modified_fis",
+             "--diffuse", "sg_cosine", "--glossy", "asg", "--emission", "vmf", "--spp", "3",
+             "--reference-strategy", "camera", "--seed", "5", "--no-fast-math", "--flush-subnormals",
+             "--effects", "all"]
+    rc, out, err = _run_inproc(capsys, ["render", scene_file, "-q", "-o", out_dir / "x.exr", *flags])
+    assert rc == 0, err
+    assert seen["method"] == "reference"
+    assert seen["opts"] == {"rsm_resolution": 32, "vsgl_count": 7, "vsgl_sampling": "modified_fis",
+                            "diffuse_method": "sg_cosine", "glossy_method": "asg", "diffuse_emission": "vmf",
+                            "reference_spp": 3, "reference_strategy": "camera", "seed": 5, "fast_math": False,
+                            "flush_subnormals": True, "effects": "all"}
+    # every option flag of render is in `flags` (a new flag gets checked here too)
+    ns = vars(vsgl_cl.cli.build_parser().parse_args(["render", "x.json", *flags]))
+    unset = [k for k, v in ns.items() if v is None and k not in ("output", "device", "resolution")]
+    assert unset == [], unset

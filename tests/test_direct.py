@@ -32,10 +32,11 @@ def _check(frame, gb, expected, weight=None):
     assert np.all(frame.image == frame.aovs["direct"])
 
 
-def test_spot_on_diffuse_plane():
+@pytest.mark.parametrize("beam", [25, 40])   # 40: a hard-edged cone (beam = cutoff)
+def test_spot_on_diffuse_plane(beam):
     I = np.array([3.0, 2.0, 1.0])
     d = scene([{"type": "spot", "position": [0.3, 1.5, -0.2], "look_at": [0, 0, 0], "intensity": I.tolist(),
-                "cutoff_deg": 40, "beam_deg": 25}], [ground()])
+                "cutoff_deg": 40, "beam_deg": beam}], [ground()])
     frame, gb, x = _render(d)
     n = gb.normal.astype(np.float64)
     L = np.array([0.3, 1.5, -0.2])
@@ -43,18 +44,22 @@ def test_spot_on_diffuse_plane():
     dist2 = np.sum(v * v, -1)
     wi = v / np.sqrt(dist2)[..., None]
     axis = -L / np.linalg.norm(L)
-    fall = spot_falloff(np.sum(-wi * axis, -1), 40, 25)
+    fall = spot_falloff(np.sum(-wi * axis, -1), 40, beam)
     cos = np.clip(np.sum(n * wi, -1), 0, None)
     expected = RHO / np.pi * I * (fall * cos / dist2)[..., None]
     _check(frame, gb, expected, fall)
     assert (fall == 0).any() and (fall == 1).any()   # the cone edge is inside the picture
 
 
-def test_point_on_diffuse_plane():
+@pytest.mark.parametrize("floor", [ground(), {"type": "quad", "origin": [-2, 0, -2], "edge1": [0, 0, 5.4],
+                                              "edge2": [4.6, 0, 0], "material": "white"}],
+                         ids=["centred", "off_centre"])   # off_centre: a frame origin of (0.3, 0, 0.7)
+def test_point_on_diffuse_plane(floor):
     I = np.array([2.0, 2.0, 2.0])
     L = np.array([-0.4, 0.7, 0.3])
-    d = scene([{"type": "point", "position": L.tolist(), "intensity": I.tolist()}], [ground()])
+    d = scene([{"type": "point", "position": L.tolist(), "intensity": I.tolist()}], [floor])
     frame, gb, x = _render(d)
+    assert np.any(gb.frame_origin != 0) == (floor["edge1"][2] != 4)
     n = gb.normal.astype(np.float64)
     v = L - x
     dist2 = np.sum(v * v, -1)
@@ -134,3 +139,24 @@ def test_a_small_objects_shadow_does_not_depend_on_the_grounds_size():
         assert not np.any(lit & inside), half
         masks.append(lit & floor)
     np.testing.assert_array_equal(masks[0], masks[1])
+
+
+@pytest.mark.parametrize("method", ["direct", "vpl", "vpl_visibility"])
+def test_two_lights_give_the_sum_of_each_alone(method):
+    """Every light with its own shadows (direct.cl reads light l's visibility row) and its own
+    RSM faces: a spot and a point light around an occluder, rendered together, equal the sum of
+    the two rendered alone."""
+    lights = [{"type": "spot", "position": [0.8, 1.2, 0.2], "look_at": [0, 0, 0], "intensity": [3, 2, 1],
+               "cutoff_deg": 50, "beam_deg": 30},
+              {"type": "point", "position": [-0.6, 0.9, -0.3], "intensity": [1, 2, 3]}]
+    objs = [ground(), {"type": "box", "min": [-0.2, 0, -0.2], "max": [0.2, 0.4, 0.2], "material": "white"},
+            {"type": "quad", "origin": [-1, 0, -1], "edge1": [0, 1.5, 0], "edge2": [0, 0, 2], "material": "white"}]
+    cam = {"position": [0.3, 2.4, 1.6], "look_at": [0, 0.1, 0], "fov_y_deg": 60, "resolution": [32, 32]}
+    imgs = []
+    for ls in (lights, lights[:1], lights[1:]):
+        with vsgl_cl.Renderer(scene(ls, objs, camera=cam), rsm_resolution=16) as r:
+            imgs.append(r.render(method).image.astype(np.float64))
+    both, a, b = imgs
+    peak = both.max()
+    assert a.max() > 0.1 * peak and b.max() > 0.1 * peak
+    np.testing.assert_allclose(both, a + b, rtol=1e-5, atol=1e-6 * peak)

@@ -29,7 +29,12 @@ def _variants():
     point = copy.deepcopy(base)
     point["lights"] = [{"type": "point", "position": [0, 1.8, 0], "intensity": [2, 2, 2]}]
     point.pop("animation", None)
-    out += [("no_glossy", no_gloss), ("no_diffuse", no_diffuse), ("no_indirect", dark), ("point_only", point)]
+    one_channel = copy.deepcopy(base)   # k_s red only, rho_d green only: an effect is on if any channel is
+    for m in one_channel["materials"].values():
+        m["specular"] = [max(m.get("specular", [0, 0, 0])), 0, 0]
+        m["diffuse"] = [0, max(m["diffuse"]), 0]
+    out += [("no_glossy", no_gloss), ("no_diffuse", no_diffuse), ("no_indirect", dark), ("point_only", point),
+            ("one_channel", one_channel)]
     return out
 
 
@@ -61,6 +66,8 @@ def test_analysis_of_the_variants():
     assert e["sun_room"].light_kinds == ("orthographic",)
     assert e["cornell_glossy"].light_kinds == ("perspective",)
     assert any("glossy receivers" in s for s in e["no_glossy"].skipped)
+    one = e["one_channel"]
+    assert one.glossy_receivers and one.specular_lobes and one.diffuse_lobes and one.indirect, one.skipped
 
 
 def _launch_and_bytes(d, mode, method="vsgl"):

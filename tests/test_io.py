@@ -359,6 +359,26 @@ def test_tonemap_auto_exposure_and_bad_values():
     assert out[0, 1].tolist() == [0, _srgb8(0.5), 255]
 
 
+def test_tonemap_auto_white_is_the_995th_percentile_of_lit_luminance():
+    """Pinned against a hand computation: 1000 lit grey pixels 1..1000 (and black ones, which do
+    not count) put white at numpy's 99.5th percentile, 995.005; a coloured pixel's luminance uses
+    the Rec. 709 weights (0.2126, 0.7152, 0.0722)."""
+    vals = np.concatenate([np.arange(1.0, 1001.0), np.zeros(500)])
+    img = np.repeat(vals[:, None], 3, axis=1)[None]
+    white = 995.005
+    out = io.tonemap(img)[0, :, 0]
+    for i in (0, 499, 994, 995, 999):
+        assert out[i] == _srgb8(min(vals[i] / white, 1.0)), i
+    assert 180 < out[499] < 195   # 500 / 995.005 -> sRGB 0.73: mid-grey, not white
+    # a pure red and a pure blue pixel beside grey ones: luminances 0.2126 r and 0.0722 b set white
+    for c, k in ((0, 0.2126), (2, 0.0722)):
+        px = [0.0, 0.0, 0.0]
+        px[c] = 20.0
+        got = io.tonemap(np.array([[px] + [[1.0, 1.0, 1.0]] * 3]))
+        w = float(np.percentile([20.0 * k, 1.0, 1.0, 1.0], 99.5))
+        assert got[0, 1, 0] == _srgb8(min(1.0 / w, 1.0)) and got[0, 0, c] == _srgb8(min(20.0 / w, 1.0)), c
+
+
 def test_atomic_path_long_name(tmp_path):
     """A file name the file system takes (255 bytes) is written, though the temporary name
     would be 14 bytes longer: its stem is shortened (by whole characters), not the output's."""

@@ -1,16 +1,18 @@
 """The VPL baselines: "vpl" (no visibility) and "vpl_visibility" (Embree per pixel-VPL pair)."""
 import numpy as np
+import pytest
 
 import vsgl_cl
 from vsgl_cl import vpl
 from scenes_util import scene
 
 
-def _corner(extra=()):
+def _corner(extra=(), floor="gloss"):
     """A lit floor and a back wall facing the camera: every floor VPL sees every wall pixel."""
     mats = {"white": {"diffuse": [0.7, 0.7, 0.7]},
-            "gloss": {"diffuse": [0.2, 0.2, 0.2], "specular": [0.6, 0.6, 0.6], "roughness": 0.3}}
-    objs = [{"type": "quad", "origin": [-1, 0, -1], "edge1": [0, 0, 2], "edge2": [2, 0, 0], "material": "gloss"},
+            "gloss": {"diffuse": [0.2, 0.2, 0.2], "specular": [0.6, 0.6, 0.6], "roughness": 0.3},
+            "pure_gloss": {"diffuse": [0, 0, 0], "specular": [0.8, 0.8, 0.8], "roughness": 0.3}}
+    objs = [{"type": "quad", "origin": [-1, 0, -1], "edge1": [0, 0, 2], "edge2": [2, 0, 0], "material": floor},
             {"type": "quad", "origin": [-1, 0, -1], "edge1": [2, 0, 0], "edge2": [0, 2, 0], "material": "white"},
             *extra]
     cam = {"position": [0, 1, 3], "look_at": [0, 0.8, -1], "fov_y_deg": 50, "resolution": [24, 24]}
@@ -64,8 +66,9 @@ def test_no_light_leaves_a_sealed_box_through_its_edges():
     assert np.all(f.aovs["indirect"] == 0)
 
 
-def test_importance_sampled_vpl_subsets_are_unbiased_and_redrawn_each_frame():
-    d = _corner()
+@pytest.mark.parametrize("floor", ["gloss", "pure_gloss"])   # pure_gloss: VPLs with specular flux only
+def test_importance_sampled_vpl_subsets_are_unbiased_and_redrawn_each_frame(floor):
+    d = _corner(floor=floor)
     d["animation"] = {"frames": 3, "light": 0, "path": [[0, 1.8, 0.5], [0.01, 1.8, 0.5]]}
     with vsgl_cl.Renderer(d, rsm_resolution=16) as r:
         full = r.render("vpl").aovs["indirect"].sum()
@@ -83,8 +86,11 @@ def test_importance_sampled_vpl_subsets_are_unbiased_and_redrawn_each_frame():
 
 def test_vpl_visibility_agrees_with_the_reference_within_bias_and_noise():
     """EVALUATION.md: vpl_visibility at a high RSM resolution matches the path-traced reference
-    within the reference's noise plus the bias of the VPL singularity handling. That bias is
-    measured as the change from the raw point-light sum (vpl_footprint=False) and reported."""
+    within the reference's noise plus a stated bias budget (0.5%: the VPL model's at RSM 128^2;
+    measured 0.33%), and the footprint treatment of the singularity brings it closer than the
+    raw point-light sum (vpl_footprint=False, +1.05%). (The budget was the measured footprint
+    correction |raw - v| itself, which grows with any error in it: a footprint term off by pi,
+    v 1.4% low, passed.)"""
     from test_scenes import SCENE_FILES, SCENE_IDS, _small
 
     d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 24)
@@ -97,5 +103,5 @@ def test_vpl_visibility_agrees_with_the_reference_within_bias_and_noise():
     bias = abs(raw - v)
     print(f"vpl_visibility {v:.5f}, raw {raw:.5f}, reference {R:.5f} +- {se:.5f}; footprint bias {bias / v:.2%}")
     assert bias / v < 0.15                        # the singularity handling is a bounded correction
-    assert abs(v - R) <= bias + 4 * se            # agreement within the stated bias plus noise
-    assert abs(raw - R) <= bias + 4 * se
+    assert abs(v - R) <= 0.005 * R + 4 * se       # agreement within the stated bias plus noise
+    assert abs(v - R) < abs(raw - R)              # the footprint discs help
