@@ -541,3 +541,18 @@ def test_every_render_flag_reaches_the_renderer(capsys, scene_file, out_dir, mon
     ns = vars(vsgl_cl.cli.build_parser().parse_args(["render", "x.json", *flags]))
     unset = [k for k, v in ns.items() if v is None and k not in ("output", "device", "resolution")]
     assert unset == [], unset
+
+
+def test_shipped_scenes_render_by_name(capsys, tmp_path, out_dir, monkeypatch):
+    """'vsgl-cl render diffuse_only' anywhere renders the installed scene; a name that is neither a
+    file nor a shipped scene lists the shipped ones; a file of that name in the folder wins."""
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = _run_inproc(capsys, ["render", "diffuse_only", "--resolution", "8", "--method", "direct",
+                                        "-o", out_dir / "a.exr"])
+    assert rc == 0 and "diffuse_only: direct on" in out, err
+    rc, out, err = _run_inproc(capsys, ["render", "difuse_only", "-o", out_dir / "b.exr"])
+    assert rc == 2 and "cornell_glossy" in _assert_one_error_line(err, "difuse_only", "no shipped scene")
+    (tmp_path / "diffuse_only").write_text("{")   # a local file of that name is the one read
+    rc, out, err = _run_inproc(capsys, ["render", "diffuse_only", "-o", out_dir / "c.exr"])
+    assert rc == 2 and "invalid JSON" in _assert_one_error_line(err)
+    assert _listing(out_dir) == ["a.exr"]

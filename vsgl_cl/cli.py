@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("render", help="render a scene to EXR (and a PNG preview)",
                        description="Render a scene file. The EXR holds the image as R,G,B and one "
                                    "layer per AOV (direct.R, indirect.R, ...).")
-    r.add_argument("scene", help="scene JSON file (see scenes/)")
+    r.add_argument("scene", help="scene JSON file, or a shipped scene's name (e.g. cornell_glossy)")
     r.add_argument("-o", "--output", default=None, help="output .exr or .png (default: SCENE_NAME.exr)")
     r.add_argument("--method", choices=IMPLEMENTED_METHODS, default=None,
                    help="rendering method (default: the scene's render.method, else vsgl)")
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     bsub.required = True
     e = bsub.add_parser("effects", help="device time saved by specialising kernels to each scene",
                         description="Time method vsgl with effects=auto and effects=all on every shipped scene.")
-    e.add_argument("scenes", nargs="*", help="scene files (default: every shipped scene)")
+    e.add_argument("scenes", nargs="*", help="scene files or shipped scenes' names (default: every shipped scene)")
     e.add_argument("--quick", action="store_true", help="RSM 32 and 3 runs (seconds, for a smoke test)")
     e.add_argument("--out", default=None, help="output stem for .md and .json (default: bench/results/effects, "
                    "--quick: bench/results/quick/effects, so a smoke test leaves the committed table alone)")
@@ -122,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
                           description="Sweep VSGL count, sampling, RSM resolution, SG methods, fast_math, flush_subnormals and the "
                                       "VPL baselines; time each and score it against the reference; with an "
                                       "animation block, also flicker. Writes OUT/SCENE.md, .json and .png.")
-    acc.add_argument("scene", help="scene JSON file")
+    acc.add_argument("scene", help="scene JSON file, or a shipped scene's name")
     acc.add_argument("--quick", action="store_true", help="32^2 image, RSM 32, 64 spp, fewer configurations")
     acc.add_argument("--res", type=_side, default=None, help="image resolution (default 64, quick 32)")
     acc.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel (default 1024)")
@@ -150,6 +150,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def scene_path(arg: str) -> str:
+    """A SCENE argument: a file, or the name of a shipped scene ('cornell_glossy', with or without
+    .json) where no such file exists, so an installed package renders them from anywhere."""
+    if os.path.exists(arg) or os.sep in arg or (os.altsep and os.altsep in arg):
+        return arg
+    from .bench import shipped_scenes
+
+    try:
+        found = {os.path.splitext(os.path.basename(p))[0]: p for p in shipped_scenes()}
+    except FileNotFoundError:
+        return arg
+    stem = arg[:-5] if arg.endswith(".json") else arg
+    if stem in found:
+        return found[stem]
+    raise ValueError(f"cannot read scene file {arg!r}: no such file, and no shipped scene of that name "
+                     f"(shipped: {', '.join(found)})")
+
+
 def _check_flags(opts: dict):
     """validate_options on options from flags, before a device is opened, naming the flag."""
     for k, v in opts.items():
@@ -171,7 +189,7 @@ def _render(a) -> int:
     from .renderer import Renderer
     from .scene import load_scene
 
-    scene = load_scene(a.scene)
+    scene = load_scene(scene_path(a.scene))
     if a.resolution is not None:
         scene = scene.with_resolution(*a.resolution)
     out = a.output or f"{file_stem(scene.name)}.exr"
@@ -260,7 +278,7 @@ def _bench_run(a) -> int:
         from .scene import load_scene
 
         # bad input fails here, before any work: every scene, and the output stem's files
-        scenes = [load_scene(s) for s in a.scenes] if a.scenes else [load_scene(s) for s in bench.shipped_scenes()]
+        scenes = [load_scene(scene_path(s)) for s in a.scenes or bench.shipped_scenes()]
         out = a.out or os.path.join(_results_dir(a.quick), "effects")
         if a.out is None:
             os.makedirs(os.path.dirname(out), exist_ok=True)
@@ -277,7 +295,8 @@ def _bench_run(a) -> int:
         from .io import check_writable
         from .scene import load_scene
 
-        scene = load_scene(a.scene)   # bad input fails here, before any work
+        path = scene_path(a.scene)
+        scene = load_scene(path)   # bad input fails here, before any work
         _check_flags({"reference_spp": a.spp} if a.spp is not None else {})
         out = a.out or _results_dir(a.quick)
         if a.out is None:
@@ -293,7 +312,7 @@ def _bench_run(a) -> int:
             bench.require_matplotlib()
         except RuntimeError as e:
             raise ValueError(str(e)) from None
-        res = bench.accuracy_bench(a.scene, quick=a.quick, resolution=a.res, spp=a.spp, frames=a.frames)
+        res = bench.accuracy_bench(path, quick=a.quick, resolution=a.res, spp=a.spp, frames=a.frames)
         md = bench.accuracy_markdown(res)
         bench.write_results(stem, res, md, bench.accuracy_figure(res))
         print(md)
