@@ -136,7 +136,7 @@ def test_bench_accuracy_checks_its_output_before_the_sweep(tmp_path, capsys, mon
     afile = tmp_path / "a-file"
     afile.write_text("x")
     (tmp_path / "diffuse_only.png").mkdir()
-    for out, msg in ((afile, "--out: .*is not a folder"), (tmp_path / "missing", "--out: folder .*does not exist"),
+    for out, msg in ((afile, "--out: .*is not a folder"), (afile / "sub", "--out: .*a-file' is not a folder"),
                      ("/proc", "--out: cannot write in folder"), (tmp_path, "--out: .*diffuse_only.png' is a folder")):
         assert cli.main(["bench", "accuracy", good, "--quick", "--out", str(out)]) == 2
         err = capsys.readouterr().err
@@ -166,12 +166,23 @@ def test_quick_benchmarks_leave_the_committed_tables_alone(tmp_path, capsys, mon
     assert seen["rsm"] == 32 and "RSMs of at most 32²" in md
     assert cli.main(["bench", "effects", good]) == 0
     assert "RSMs of at most" not in (tmp_path / "bench" / "results" / "effects.md").read_text()
+    assert cli.main(["bench", "effects", good, "--out", str(tmp_path / "new" / "deeper" / "e")]) == 0   # folders made
+    assert sorted(os.listdir(tmp_path / "new" / "deeper")) == ["e.json", "e.md"]
+    # accuracy --quick: bench/results/quick/SCENE.*, the files named after the scene's file when it has no name
+    nameless = json.loads(open(good).read())
+    nameless.pop("name", None)
+    (tmp_path / "room.json").write_text(json.dumps(nameless))
+    monkeypatch.setattr(bench, "accuracy_bench", lambda path, **k: {"scene": bench.load_scene(path).name})
+    monkeypatch.setattr(bench, "accuracy_markdown", lambda res: f"# {res['scene']}\n")
+    monkeypatch.setattr(bench, "accuracy_figure", lambda res: None)
+    assert cli.main(["bench", "accuracy", "room.json", "--quick"]) == 0
+    assert (tmp_path / "bench" / "results" / "quick" / "room.md").read_text() == "# room\n"
     capsys.readouterr()
 
 
-def test_shipped_scenes_are_package_data():
-    """bench's default scenes come from the package (vsgl_cl.scenes), which setup.py installs with
-    their meshes: every one is listed and loads."""
+def test_shipped_scenes_are_listed_and_load():
+    """bench's default scenes come from the package (vsgl_cl.scenes): every one is listed and loads.
+    (That a wheel holds them, meshes included, .ci/run checks on the installed wheel.)"""
     import vsgl_cl
     from vsgl_cl import bench
 
@@ -179,5 +190,3 @@ def test_shipped_scenes_are_package_data():
     assert [os.path.basename(p) for p in found] == sorted(os.path.basename(p) for p in SCENE_FILES)
     for p in found:
         assert vsgl_cl.load_scene(p).triangles.size > 0
-    setup = open(os.path.join(os.path.dirname(__file__), "..", "setup.py")).read()
-    assert '"vsgl_cl.scenes": ["*.json", "meshes/*.obj"]' in setup

@@ -193,6 +193,7 @@ def accuracy_bench(path: str, quick: bool = False, resolution: int | None = None
     with open(path, encoding="utf-8") as fh:
         raw = _json.load(fh)
     d = copy.deepcopy(raw)
+    d.setdefault("name", os.path.splitext(os.path.basename(path))[0])   # as load_scene names a file
     res = resolution or (32 if quick else 64)
     d["camera"]["resolution"] = [res, res]
     scene = load_scene(d, base_dir=os.path.dirname(os.path.abspath(path)))

@@ -115,7 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Time method vsgl with effects=auto and effects=all on every shipped scene.")
     e.add_argument("scenes", nargs="*", help="scene files or shipped scenes' names (default: every shipped scene)")
     e.add_argument("--quick", action="store_true", help="RSM 32 and 3 runs (seconds, for a smoke test)")
-    e.add_argument("--out", default=None, help="output stem for .md and .json (default: bench/results/effects, "
+    e.add_argument("--out", default=None, help="output stem for .md and .json, its folder created if missing "
+                   "(default: bench/results/effects, "
                    "--quick: bench/results/quick/effects, so a smoke test leaves the committed table alone)")
     e.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     acc = bsub.add_parser("accuracy", help="accuracy versus time against the path-traced reference",
@@ -127,8 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
     acc.add_argument("--res", type=_side, default=None, help="image resolution (default 64, quick 32)")
     acc.add_argument("--spp", type=_positive, default=None, help="reference samples per pixel (default 1024)")
     acc.add_argument("--frames", type=_positive, default=None, help="animation frames for flicker (default 8)")
-    acc.add_argument("--out", default=None, help="output folder (default bench/results, --quick: "
-                     "bench/results/quick, created if missing)")
+    acc.add_argument("--out", default=None, help="output folder, created if missing (default bench/results, "
+                     "--quick: bench/results/quick)")
     acc.add_argument("--device", default=None, help="OpenCL device spec (see `vsgl-cl devices`)")
     kb = bsub.add_parser("kernels", help="throughput of every device stage and the performance ratios",
                          description="Measure mip reduction, VSGL generation, VSGL shading, VPL gather, direct "
@@ -196,7 +197,7 @@ def _render(a) -> int:
     ext = os.path.splitext(out)[1].lower()
     if ext not in (".exr", ".png"):
         raise ValueError(f"--output: must end in .exr or .png, got {out!r}")
-    check_writable(out, "--output")
+    check_writable(out, "--output" if a.output else "name (the default output file's)")
     if a.png and ext == ".exr":   # the preview too, before the render
         check_writable(os.path.splitext(out)[0] + ".png", "--png")
     opts = {"rsm_resolution": a.rsm, "vsgl_count": a.vsgls, "vsgl_sampling": a.sampling,
@@ -280,10 +281,8 @@ def _bench_run(a) -> int:
         # bad input fails here, before any work: every scene, and the output stem's files
         scenes = [load_scene(scene_path(s)) for s in a.scenes or bench.shipped_scenes()]
         out = a.out or os.path.join(_results_dir(a.quick), "effects")
-        if a.out is None:
-            os.makedirs(os.path.dirname(out), exist_ok=True)
-        for p in (out + ".json", out + ".md"):
-            check_writable(p, "--out")
+        for p in (out + ".json", out + ".md"):   # missing folders are made when the results are written
+            check_writable(p, "--out", create_folders=True)
         res = bench.effects_bench(scenes, resolution=32 if a.quick else None, runs=3 if a.quick else 5,
                                   progress=lambda r: print(f"  {r['scene']}: auto {r['auto_ms']:.1f} ms, "
                                                            f"all {r['all_ms']:.1f} ms", flush=True))
@@ -299,15 +298,11 @@ def _bench_run(a) -> int:
         scene = load_scene(path)   # bad input fails here, before any work
         _check_flags({"reference_spp": a.spp} if a.spp is not None else {})
         out = a.out or _results_dir(a.quick)
-        if a.out is None:
-            os.makedirs(out, exist_ok=True)
         if os.path.exists(out) and not os.path.isdir(out):
             raise ValueError(f"--out: {out!r} is not a folder")
-        if not os.path.isdir(out):
-            raise ValueError(f"--out: folder {out!r} does not exist")
         stem = os.path.join(out, file_stem(scene.name))
-        for ext in (".json", ".md", ".png"):
-            check_writable(stem + ext, "--out")
+        for ext in (".json", ".md", ".png"):   # the scene's name makes the file names
+            check_writable(stem + ext, "--out" if a.out else "name (the output files')", create_folders=True)
         try:   # the plot is written last: fail before the sweep, in one line
             bench.require_matplotlib()
         except RuntimeError as e:

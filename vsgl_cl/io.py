@@ -12,24 +12,29 @@ import numpy as np
 AOV_NAMES = ("direct", "indirect", "indirect_diffuse", "indirect_glossy")
 
 
-def check_writable(path: str, field: str):
-    """ValueError naming `field` (the option that gave `path`) unless `path` can be written: its
-    folder exists and takes a new file (probed with an empty temporary file: permission bits do
-    not tell, e.g. root in /proc or on a read-only mount), and it is no folder. For checks before
-    long work, so it fails first."""
+def check_writable(path: str, field: str, create_folders: bool = False):
+    """ValueError naming `field` (the option that gave `path`) unless `path` can be written: a file
+    name (not a folder, at most NAME_MAX bytes) whose folder exists and takes a new file (probed
+    with an empty temporary file: permission bits do not tell, e.g. root in /proc or on a
+    read-only mount). With `create_folders`, a missing folder is fine where the nearest folder
+    above it that exists takes a new one (the writer makes the rest; nothing is left here). For
+    checks before long work, so it fails first."""
+    name = os.path.basename(path)
+    if os.path.isdir(path):
+        raise ValueError(f"{field}: {path!r} is a folder")
+    if not name:
+        raise ValueError(f"{field}: {path!r} names a folder, not a file")
+    if len(os.fsencode(name)) > NAME_MAX:   # the temporary name is shortened to fit, the output's is not
+        raise ValueError(f"{field}: file name longer than {NAME_MAX} bytes: {name[:40]!r}...")
     d = os.path.dirname(os.path.abspath(path))
+    while create_folders and not os.path.lexists(d) and os.path.dirname(d) != d:
+        d = os.path.dirname(d)
     if os.path.exists(d) and not os.path.isdir(d):
         raise ValueError(f"{field}: {d!r} is not a folder")
     if not os.path.isdir(d):
         raise ValueError(f"{field}: folder {d!r} does not exist")
-    if os.path.isdir(path):
-        raise ValueError(f"{field}: {path!r} is a folder")
-    if not os.path.basename(path):
-        raise ValueError(f"{field}: {path!r} names a folder, not a file")
-    if len(os.fsencode(os.path.basename(path))) > NAME_MAX:   # the temporary name is shortened to fit, the output's is not
-        raise ValueError(f"{field}: file name longer than {NAME_MAX} bytes: {os.path.basename(path)[:40]!r}...")
     try:   # the empty temporary file an atomic write would start with, removed at once
-        os.unlink(_temporary(path))
+        os.unlink(_temporary(os.path.join(d, name)))
     except OSError as e:
         raise ValueError(f"{field}: cannot write in folder {d!r}: {e.strerror or e}") from None
 

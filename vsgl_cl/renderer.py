@@ -50,9 +50,11 @@ class Renderer:
 
     def render(self, method: str | None = None, frame: int | None = None, progress: bool = False,
                **overrides) -> Frame:
-        """Render one frame. `frame` selects an animation frame (the scene's `animation` block);
-        `progress` shows a progress bar on long work (the path-traced reference). `overrides` are
-        per-frame options; RENDERER_OPTIONS other than the Renderer's raise ValueError."""
+        """Render one frame by `method` (None: the Renderer's option, i.e. the scene's render.method,
+        else "vsgl"; "direct" renders direct light alone). `frame` selects an animation frame (the
+        scene's `animation` block); `progress` shows a progress bar on long work (the path-traced
+        reference). `overrides` are per-frame options; RENDERER_OPTIONS other than the Renderer's
+        raise ValueError."""
         opts = dict(self.options)
         over = validate_options(overrides, "", error=ValueError)
         for k in RENDERER_OPTIONS:   # they chose the compiled programs and the effects: a frame cannot change them
@@ -186,7 +188,8 @@ def _with_run(effects, ran, skipped):
 
 
 def render(scene, method: str | None = None, device=None, **options) -> Frame:
-    """One-shot convenience: Renderer(scene, device, **options).render(method)."""
+    """One-shot convenience: Renderer(scene, device, **options).render(method). method None: the
+    scene's render.method, else "vsgl"."""
     with Renderer(scene, device=device, **options) as r:
         return r.render(method)
 
