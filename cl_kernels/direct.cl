@@ -41,9 +41,13 @@ __kernel void direct_light(int npix, int nlights,
         }
         real cosi = pm_max(r3_dot(n, wi), 0.0f);
         real3 f = brdf_eval(m, n, wi, wo);
-        real s = e * cosi * vis;
-        sum = r3_add(sum, r3(f.x * (s * inten.x), f.y * (s * inten.y), f.z * (s * inten.z)));
+        real s = e * cosi * vis;   /* <= 1 / FLT_MIN: finite */
+        /* I / d^2 passes FLT_MAX for a light ~1e-8 from a surface (any valid intensity): the
+           irradiance saturates there, so f * E is never 0 * inf (a black channel, NaN) */
+        sum = r3_add(sum, r3(f.x * pm_min(s * inten.x, FLT_MAX), f.y * pm_min(s * inten.y, FLT_MAX),
+                             f.z * pm_min(s * inten.z, FLT_MAX)));
     }
+    /* radiance beyond FLT_MAX saturates there, as in sg_shading.cl (sums of non-negative terms) */
     real ok = pm_select((real)0.0f, (real)1.0f, m.valid);
-    r3_store(r3_mul(sum, ok), i, npix, out);
+    r3_store(r3(pm_min(sum.x, FLT_MAX) * ok, pm_min(sum.y, FLT_MAX) * ok, pm_min(sum.z, FLT_MAX) * ok), i, npix, out);
 }

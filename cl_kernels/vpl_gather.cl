@@ -34,7 +34,7 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
         real3 dv = r3_sub(r3s(y.xyz), x);
         real d2 = r3_dot(dv, dv);
         real3 w = r3_mul(dv, pm_rsqrt(pm_max(d2, FLT_MIN)));    /* from x toward the VPL */
-        real g = pm_max(r3_dot(n, w), 0.0f) / (d2 + y.w * M_1_PI_F);
+        real g = pm_max(r3_dot(n, w), 0.0f) / pm_max(d2 + y.w * M_1_PI_F, FLT_MIN);   /* raw (A_p = 0) at d = 0: 0 */
         if (visibility) g *= VLOAD_UCHAR(i, vis + (size_t)(p - p0) * npix);
         real3 wback = r3_neg(w);
         real cos_p = pm_max(r3_dot(r3s(np.xyz), wback), 0.0f);
@@ -44,23 +44,30 @@ __kernel void vpl_gather(int npix, int p0, int p1, int visibility, int accumulat
 #else
         real fsp = 0.0f;
 #endif
-        real ed = cos_p * M_1_PI_F * g, es = cos_p * fsp * g;    /* I_p(-w) / (P) x cos / d^2 */
+        /* I_p(-w) / (P) x cos / d^2. Radiance may pass FLT_MAX (a VPL next to the pixel) and
+           saturates at the store; on the way no 0 * inf may make NaN: ed <= 1 / (pi FLT_MIN) is
+           finite, es (fsp up to FLT_MAX times g) saturates, so a black channel of P gives 0; e
+           may be +inf and saturates before the receiver's glossy lobe, which may be 0. */
+        real ed = cos_p * M_1_PI_F * g, es = pm_min(cos_p * fsp * g, FLT_MAX);
         real3 e = r3(pd.x * ed + ps.x * es, pd.y * ed + ps.y * es, pd.z * ed + ps.z * es);
         sum_d = r3_add(sum_d, r3(e.x * M_1_PI_F, e.y * M_1_PI_F, e.z * M_1_PI_F));
 #if HAVE_GLOSSY_RECEIVERS
         if (need_s) {
             real fr = ggx_specular(n, w, wo, m.alpha, m.separable);
-            sum_s = r3_add(sum_s, r3(e.x * fr, e.y * fr, e.z * fr));
+            sum_s = r3_add(sum_s, r3(pm_min(e.x, FLT_MAX) * fr, pm_min(e.y, FLT_MAX) * fr,
+                                     pm_min(e.z, FLT_MAX) * fr));
         }
 #endif
     }
     real ok = pm_select((real)0.0f, (real)1.0f, m.valid & view_in_front(n, wo));
-    real3 d = r3(m.kd.x * sum_d.x * ok, m.kd.y * sum_d.y * ok, m.kd.z * sum_d.z * ok);
-    real3 s = r3(m.ks.x * sum_s.x * ok, m.ks.y * sum_s.y * ok, m.ks.z * sum_s.z * ok);
-    if (accumulate) d = r3_add(d, r3_load(i, npix, out_diffuse));
-    r3_store(d, i, npix, out_diffuse);
+    real3 d = r3(m.kd.x * pm_min(sum_d.x, FLT_MAX) * ok, m.kd.y * pm_min(sum_d.y, FLT_MAX) * ok,
+                 m.kd.z * pm_min(sum_d.z, FLT_MAX) * ok);   /* finite: 0 * sum is 0 */
+    real3 s = r3(m.ks.x * pm_min(sum_s.x, FLT_MAX) * ok, m.ks.y * pm_min(sum_s.y, FLT_MAX) * ok,
+                 m.ks.z * pm_min(sum_s.z, FLT_MAX) * ok);
+    if (accumulate) d = r3_add(d, r3_load(i, npix, out_diffuse));   /* launches' sums saturate too */
+    r3_store(r3(pm_min(d.x, FLT_MAX), pm_min(d.y, FLT_MAX), pm_min(d.z, FLT_MAX)), i, npix, out_diffuse);
 #if HAVE_GLOSSY_RECEIVERS   /* otherwise out_glossy is NULL: the AOV is not allocated */
     if (accumulate) s = r3_add(s, r3_load(i, npix, out_glossy));
-    r3_store(s, i, npix, out_glossy);
+    r3_store(r3(pm_min(s.x, FLT_MAX), pm_min(s.y, FLT_MAX), pm_min(s.z, FLT_MAX)), i, npix, out_glossy);
 #endif
 }

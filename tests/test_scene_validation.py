@@ -315,8 +315,76 @@ def test_the_range_limits_render_finite(minimal_scene, light):
             if light == "point":   # from straight above, far away: E = I / d^2 on the floor, L = rho_d / pi E
                 np.testing.assert_allclose(f.aovs["direct"].max(), 0.5 / np.pi * big / COORD_MAX ** 2,
                                            rtol=1e-3, err_msg=method)
-            else:
-                assert f.aovs["direct"].max() > 1e10, method
+            else:   # the spot 2 s above the floor's centre, the directional light's E: ~rho_d / pi E there
+                e = big / (2 * s) ** 2 if light == "spot" else minimal_scene["lights"][0]["irradiance"][0]
+                assert f.aovs["direct"].max() > 0.05 * e, method
+
+
+def test_a_far_camera_may_be_near_its_target(minimal_scene):
+    """5e9 from the origin (inside COORD_MAX), a camera 3 m from its look_at was refused as 'must
+    differ from camera.position' (a tolerance of 1e-9 of its distance from the origin); at 1e-10,
+    1 m is fine and 0.1 m is refused, saying by how much it must differ."""
+    off = np.array([5e9, 0, 0])
+    cam = minimal_scene["camera"]
+    for dist, ok in ((3.0, True), (1.0, True), (0.1, False)):
+        cam.update(position=(off + [0, 0, dist]).tolist(), look_at=off.tolist())
+        if ok:
+            c = load_scene(minimal_scene).camera
+            np.testing.assert_allclose(c.forward, [0, 0, -1], atol=1e-6)
+        else:
+            with pytest.raises(SceneError, match=r"camera\.look_at: must differ from camera\.position by more than 0\.5"):
+                load_scene(minimal_scene)
+
+
+def _finite_everywhere(frame):
+    for k, a in {"image": frame.image, **frame.aovs}.items():
+        assert np.all(np.isfinite(a)), k
+    if frame.vsgls is not None:
+        for lobe in (frame.vsgls.diffuse, frame.vsgls.specular):
+            assert np.all(np.isfinite(lobe.intensity)) and np.all(np.isfinite(lobe.sharpness))
+
+
+@pytest.mark.parametrize("case", ["light_on_the_surface", "light_in_a_specular_corner", "mirror_under_a_wide_spot"])
+def test_valid_extremes_saturate_instead_of_overflowing(case):
+    """Found by fuzzing valid scenes (helper 37): a light 1e-20 above a surface (I / d^2 past
+    FLT_MAX: direct light was +inf in every method), a light 1e-12 from both walls of a purely
+    specular corner (the VPL gather's 0 * inf in a black diffuse channel: NaN), a spot over a
+    mirror (peak VSGL intensities lobe flux x 3.5e11: +inf, so the frame raised, up to the old
+    INTENSITY_MAX of 1e30). Each at INTENSITY_MAX renders finite with every method; radiance
+    past FLT_MAX saturates there."""
+    from scenes_util import scene as make
+    from vsgl_cl.scene import INTENSITY_MAX
+
+    big = [INTENSITY_MAX] * 3
+    floor = {"type": "quad", "origin": [-1, 0, -1], "edge1": [0, 0, 2], "edge2": [2, 0, 0], "material": "m"}
+    if case == "light_on_the_surface":   # a black blue channel: 0 * inf would be NaN
+        mats = {"m": {"diffuse": [0.5, 0.5, 0], "specular": [0.04, 0.04, 0], "roughness": 0.3}}
+        d = make([{"type": "point", "position": [0, 1e-20, 0], "intensity": big}], [floor], mats,
+                 camera={"position": [0, 1, 0], "look_at": [0, 0, 0], "up": [0, 0, -1], "fov_y_deg": 1,
+                         "resolution": [3, 3]})
+    elif case == "light_in_a_specular_corner":
+        mats = {"m": {"diffuse": [0, 0, 0], "specular": [1, 1, 1], "roughness": 1.0}}
+        wall = {"type": "quad", "origin": [-1, 0, -1], "edge1": [2, 0, 0], "edge2": [0, 1, 0], "material": "m"}
+        d = make([{"type": "point", "position": [-1 + 1e-12, 1e-12, -1 + 1e-12], "intensity": big}], [floor, wall],
+                 mats, camera={"position": [-0.99999, 1e-5, -0.99997], "look_at": [-1, 0, -1], "fov_y_deg": 120,
+                               "resolution": [16, 16]})
+    else:
+        mats = {"m": {"diffuse": [0, 0, 0], "specular": [1, 1, 1], "roughness": 0.0}}
+        d = make([{"type": "spot", "position": [0, 1, 0], "direction": [0, -1, 0], "intensity": big,
+                   "cutoff_deg": 89.9}], [floor], mats,
+                 camera={"position": [1.6, 0.7, 2.2], "look_at": [0, 0, 0], "fov_y_deg": 60, "resolution": [8, 8]})
+    runs = [("direct", {}), ("vpl", {}), ("vpl", {"vpl_footprint": False}), ("vpl_visibility", {}),
+            ("reference", {"reference_spp": 2})]
+    runs += [("vsgl", {"vsgl_sampling": m, "vsgl_count": n}) for m in ("mip", "fis", "modified_fis", "two") for n in (1, 4)]
+    for rsm in (2, 4):
+        with vsgl_cl.Renderer(d, rsm_resolution=rsm) as r:
+            for method, opts in runs:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error", RuntimeWarning)   # no overflow on the host either
+                    f = r.render(method, **opts)
+                _finite_everywhere(f)
+                if case == "light_on_the_surface":   # saturated, not lost: the pixel under the light
+                    assert f.aovs["direct"][1, 1, 0] == np.finfo(np.float32).max, method
 
 
 def test_corner_normals_of_any_magnitude_come_out_unit(minimal_scene, tmp_path):

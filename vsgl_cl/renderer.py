@@ -151,12 +151,12 @@ class Renderer:
             ind_d, ind_s = res["indirect_diffuse"], res["indirect_glossy"]
         timings.update(rt.collect_timings())
         timings["total"] = (time.perf_counter() - t0) * 1e3
-        indirect = ind_d + ind_s
+        indirect = _add_saturating(ind_d, ind_s)
         aovs = {"direct": img_direct, "indirect": indirect, "indirect_diffuse": ind_d, "indirect_glossy": ind_s}
         if ref_err is not None:
             aovs["indirect_stderr"] = ref_err
         eff = _with_run(self.effects, ran, skipped)
-        return Frame(image=img_direct + indirect, aovs=aovs, timings=timings, effects=eff, method=method,
+        return Frame(image=_add_saturating(img_direct, indirect), aovs=aovs, timings=timings, effects=eff, method=method,
                      options=opts, device=self.device, vsgls=vsgls)
 
     def _upload_gbuffer(self, gbuf) -> dict:
@@ -185,6 +185,17 @@ class Renderer:
 
 def _with_run(effects, ran, skipped):
     return replace(effects, ran=tuple(ran), skipped=tuple(effects.skipped) + tuple(skipped))
+
+
+_FLT_MAX = float(np.finfo(np.float32).max)
+
+
+def _add_saturating(a, b):
+    """a + b of non-negative float32 images, saturating at FLT_MAX as the kernels' outputs do (two
+    saturated AOVs summed to +inf)."""
+    if float(a.max(initial=0)) + float(b.max(initial=0)) <= _FLT_MAX:
+        return a + b
+    return np.minimum(a.astype(np.float64) + b, _FLT_MAX).astype(np.float32)
 
 
 def render(scene, method: str | None = None, device=None, **options) -> Frame:

@@ -18,18 +18,17 @@ import numpy as np
 ALPHA_MIN = 2.0 ** -31  # GGX alpha floor (VSGL_MATH.md §1.9): alpha^4 stays a normal float32.
 # The range of every coordinate (geometry, camera, lights, animation path) and of every light's
 # intensity or irradiance. Coordinates: Embree found no RSM hits in a room scaled by 1e13-1e14
-# (all of them at 1e12; measured), so 1e10 leaves it two decades. Intensities: the device sums
-# flux in float32, which needs headroom below FLT_MAX = 3.4e38 (measured: 1e36 renders finite with
-# every method, 1e38 overflows). And a light's whole flux is summed in float32 too (the moment
-# pyramid's top level): a directional light's, E times the scene's extent^2, is bounded by
-# FLUX_MAX (measured, every method: a total of 1.2e38 rendered, 1.2e39 gave infinite VSGL
-# intensities); a point or spot light's 4 pi I is at most 1.3e31. (The bound was flux times
-# squared extent <= 1e34 while the pyramid summed raw second moments in flux units, which
-# overflowed at 1.5e42; its weights are now scaled to a total near 1, and every method renders
-# finite up to the 1.4e51 that COORD_MAX and INTENSITY_MAX allow a spot light; measured.)
+# (all of them at 1e12; measured), so 1e10 leaves it two decades. Light: a VSGL's peak intensity
+# is its lobe's flux times up to lam / (2 pi) = 3.5e11 (a mirror's lobe, sharpness 2^41), in
+# float32: a spot of 1e27 W/sr over a mirror gave infinite VSGL intensities (RSM 2-4, mip and fis;
+# 1e26 rendered), a directional light's E times the scene's extent^2 rendered finite up to 1e28
+# (measured). INTENSITY_MAX (point and spot) and FLUX_MAX (directional, E x extent^2) leave those
+# three and two decades, and a point or spot light's flux, at most 4 pi I, stays below FLUX_MAX.
+# (They were 1e30 and 1e36, bounded by the float32 sums of diffuse scenes only.) Radiance past
+# FLT_MAX, e.g. I / d^2 of a light 1e-8 from a surface, saturates there in every kernel.
 COORD_MAX = 1e10
-INTENSITY_MAX = 1e30
-FLUX_MAX = 1e36
+INTENSITY_MAX = 1e24
+FLUX_MAX = 1e26
 assert 4 * math.pi * INTENSITY_MAX < FLUX_MAX   # _check_flux_range checks directional lights only
 RESOLUTION_MAX = 8192   # camera.resolution, each side (and render --resolution, bench accuracy --res)
 
@@ -565,8 +564,12 @@ def _camera(c) -> Camera:
         _fail("camera.resolution", f"must be [width, height], got {_describe(res)}")
     w = _int(res[0], "camera.resolution[0]", 1, RESOLUTION_MAX)
     h = _int(res[1], "camera.resolution[1]", 1, RESOLUTION_MAX)
-    if np.linalg.norm(at - pos) <= 1e-9 * max(1.0, np.linalg.norm(pos)):
-        _fail("camera.look_at", "must differ from camera.position")
+    # the view direction comes from at - pos in float64: at 1e-10 |pos| apart it is still good to
+    # ~2e-6 rad (it was 1e-9, which refused a camera 3 m from its target 5e9 from the origin)
+    near = 1e-10 * max(1.0, float(np.linalg.norm(pos)))
+    if np.linalg.norm(at - pos) <= near:
+        _fail("camera.look_at", "must differ from camera.position" +
+              (f" by more than {near:.3g} (1e-10 of its distance from the origin)" if near > 1e-10 else ""))
     fwd = (at - pos) / np.linalg.norm(at - pos)
     up = _unit(up, "camera.up")
     right = np.cross(fwd, up)
