@@ -282,3 +282,20 @@ def test_share_raises_the_items_error_not_a_cancellation(monkeypatch):
             t._share(f, list(range(10)))
     finally:
         t.close()
+
+
+def test_smooth_normals_wound_against_the_triangles_face_the_ray():
+    """Corner normals opposite to the winding (a mirrored mesh: scale -1 flips the winding, not
+    the normals): _surface32 puts the shading normal on the geometric side, as surface() does."""
+    s = vsgl_cl.load_scene(_spheres())
+    s = dataclasses.replace(s, normals=-s.normals)
+    t = raycast.Tracer(s)
+    try:
+        assert t._table32()[0] == "smooth"
+        o, d = raycast.camera_rays(s)
+        hit, pos, ns, ng, mat = t.surface(o, d)
+        hit32, pos32, ns32, ng32, *_ = t._surface32(o, d)
+        np.testing.assert_allclose(ns32.T[hit], ns[hit], atol=4e-7)
+        assert np.all(np.sum(ns32.T[hit] * d[hit], 1) < 0)
+    finally:
+        t.close()

@@ -151,3 +151,18 @@ def test_rsms_still_hit_at_the_coordinate_limit():
     _, rsms = _rsms(d, 16)
     assert all((r.material >= 0).all() for r in rsms)
     np.testing.assert_allclose(_total(rsms), 4 * np.pi * np.ones(3), rtol=1e-5)
+
+
+@pytest.mark.parametrize("direction", [[0, -1, 0], [0.4, -1, 0.3]])
+def test_directional_footprints_tile_the_plate(direction):
+    """A directional light's texel footprints (texel area / cos) add up to the lit plate's area
+    (footprints multiplied by the cosine passed the suite; only the spot's were checked)."""
+    w = np.array(direction, float) / np.linalg.norm(direction)
+    plate = {"type": "quad", "origin": [-1, 0, -1.5], "edge1": [0, 0, 3], "edge2": [2, 0, 0], "material": "white"}
+    s = vsgl_cl.load_scene(scene([{"type": "directional", "direction": w.tolist(), "irradiance": [1, 1, 1]}], [plate]))
+    t = raycast.Tracer(s)
+    try:
+        (r,) = raycast.render_rsms(s, 256, t)
+    finally:
+        t.close()
+    assert r.footprint.astype(np.float64).sum() == pytest.approx(6.0, rel=1e-2)

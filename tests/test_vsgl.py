@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import vsgl_cl
-from vsgl_cl import generate, pyramid, sgmath
+from vsgl_cl import generate, pyramid, raycast, sgmath
 from vsgl_cl.generate import Lobe, VSGLSet
 from oracles import banerjee_inverse, reduce_moments, rsm_moments, sg, specular_lobe, vsgl_from_moments
 from scenes_util import LIGHTS, glossy_room, pipeline
@@ -428,3 +428,145 @@ def test_two_vsgls_are_the_moments_of_all_faces(light):
         np.testing.assert_allclose(v.mean[k], mu, atol=2e-6, err_msg=part)
         np.testing.assert_allclose(v.variance[k], var, rtol=2e-5, err_msg=part)
     r.close()
+
+
+# --------------------------------------------------------------------------- FIS placement, 'two' per light, superposition
+# (a mutation audit, helper 35: a transposed FIS descent, a wrong rescaling denominator, the other
+# row's column weights, rows chosen by u_x, a reversed modified-FIS level weight, 'two' with light
+# 0's moment origin for every light, and the emission factors of VSGL 0 for all passed the suite)
+
+@pytest.mark.parametrize("mode", ["fis", "modified_fis"])
+def test_fis_centres_follow_the_weights(mode):
+    """Many VSGLs (every kernel at level 0): the number of VSGLs on each texel is N w / W, to the
+    stratification's few counts, on a weight map that is not symmetric about its diagonal."""
+    rt = sgmath.runtime()
+    n, N = 8, 1024
+    rng = np.random.default_rng(11)
+    w = rng.uniform(0.3, 1.0, (n, n))
+    w[:4, 5:] *= 3.0
+    w[6:, :2] *= 0.2
+    tex = {}
+    for r in range(n):
+        for c in range(n):
+            tex[r * n + c] = ([float(c), float(r), 0.0], [0, 0, 1.0], [0, 0, 1.0], w[r, c] * np.array([0.2, 0.3, 0.5]),
+                              [0, 0, 0], 0.5, 0.0)
+    vpls = _synthetic_vpls(rt, tex, n)
+    pyr = pyramid.build_pyramid(rt, vpls)
+    v = generate.read_vsgls(rt, *generate.generate(rt, pyr, vpls, mode, N))
+    rt.events.clear()
+    rc = np.rint(v.mean[:, [1, 0]]).astype(int)
+    assert np.allclose(v.mean[:, :2], rc[:, [1, 0]], atol=1e-4)   # every kernel is one texel
+    counts = np.zeros((n, n))
+    np.add.at(counts, (rc[:, 0], rc[:, 1]), 1)
+    want = N * w / w.sum()
+    assert np.abs(counts - want).max() <= 3, np.abs(counts - want).max()
+
+
+@pytest.mark.parametrize("mode", ["fis", "modified_fis"])
+def test_fis_level_between_two_levels_at_an_uneven_count(mode):
+    """16 equal texels, 12 VSGLs: level l = 0.5 log2(16/12) (FIS) = log(16/12)/log(4) (modified
+    FIS) = 0.2075, so each VSGL mixes its texel (1 - t) with its 2x2 block (t / 4 each)."""
+    rt = sgmath.runtime()
+    rng = np.random.default_rng(5)
+    n = 4
+    y = np.stack(np.meshgrid(np.arange(n) * 0.5, np.arange(n) * 0.5, indexing="ij"), -1).reshape(-1, 2)
+    y = np.concatenate([y + rng.uniform(-0.2, 0.2, y.shape), rng.uniform(-0.1, 0.1, (n * n, 1))], 1)
+    pd = np.array([0.3, 0.2, 0.1])
+    tex = {i: (y[i], [0, 0, 1.0], [0, 0, 1.0], pd, [0, 0, 0], 0.5, 0.0) for i in range(n * n)}
+    vpls = _synthetic_vpls(rt, tex, n)
+    pyr = pyramid.build_pyramid(rt, vpls)
+    v = generate.read_vsgls(rt, *generate.generate(rt, pyr, vpls, mode, 12))
+    rt.events.clear()
+    t = 0.5 * np.log2(16 / 12)
+    y64 = np.array([np.asarray(tex[i][0], np.float64) for i in range(n * n)]).reshape(n, n, 3)
+    want = []
+    for r in range(n):
+        for c in range(n):
+            blk = y64[r // 2 * 2: r // 2 * 2 + 2, c // 2 * 2: c // 2 * 2 + 2].reshape(-1, 3)
+            want.append((1 - t) * y64[r, c] + t * blk.mean(0))
+    want = np.array(want)
+    for k in range(12):
+        d = np.linalg.norm(want - v.mean[k], axis=1)
+        assert d.min() < 2e-5, (k, d.min())
+
+
+def _radical_inverse(k):
+    k = np.uint32(k)
+    r = int('{:032b}'.format(int(k))[::-1], 2)
+    return (r >> 8) / 16777216.0
+
+
+def test_fis_centres_are_the_warped_hammersley_points():
+    """float64 oracle of the hierarchical warp (§4.2): Hammersley ((k + 0.5)/N, radical inverse),
+    rows by the second coordinate, then columns by the first, each rescaled inside its choice."""
+    rt = sgmath.runtime()
+    n, N = 8, 1024
+    rng = np.random.default_rng(12)
+    w = rng.uniform(0.3, 1.0, (n, n))
+    w[:4, 5:] *= 3.0
+    tex = {r * n + c: ([float(c), float(r), 0.0], [0, 0, 1.0], [0, 0, 1.0], w[r, c] * np.array([0.2, 0.3, 0.5]),
+                       [0, 0, 0], 0.5, 0.0) for r in range(n) for c in range(n)}
+    vpls = _synthetic_vpls(rt, tex, n)
+    pyr = pyramid.build_pyramid(rt, vpls)
+    v = generate.read_vsgls(rt, *generate.generate(rt, pyr, vpls, "fis", N))
+    rt.events.clear()
+    levels = [w.reshape(n >> l, 1 << l, n >> l, 1 << l).sum(axis=(1, 3)) for l in range(4)]
+
+    def choose(a, b, u):
+        x = u * (a + b)
+        if x >= a and b > 0:
+            return 1, (x - a) / b
+        return 0, x / a
+
+    want = []
+    for k in range(N):
+        ux, uy = (k + 0.5) / N, _radical_inverse(k)
+        px = py = 0
+        for l in (2, 1, 0):
+            W = levels[l]
+            cx, cy = 2 * px, 2 * py
+            r, uy = choose(W[cy, cx] + W[cy, cx + 1], W[cy + 1, cx] + W[cy + 1, cx + 1], uy)
+            c, ux = choose(W[cy + r, cx], W[cy + r, cx + 1], ux)
+            px, py = cx + c, cy + r
+        want.append((px, py))
+    got = np.rint(v.mean[:, :2]).astype(int)
+    agree = np.mean(np.all(got == np.array(want), axis=1))
+    assert agree >= 0.99, agree
+
+
+def test_two_vsgls_of_each_light_in_a_two_light_scene():
+    """'two' with a spot and a point light: each light's VSGLs are the moments of its own faces."""
+    d = glossy_room(LIGHTS["spot"])
+    d["lights"].append(dict(LIGHTS["point"], position=[-0.5, 1.2, 0.4]))
+    r, rsms, vpls, pyr = pipeline(d, 16)
+    try:
+        v = generate.read_vsgls(r.runtime, *generate.generate(r.runtime, pyr, vpls, "two", 4), r.tracer.origin)
+        for li in range(2):
+            mine = [x for x in rsms if x.light == li]
+            w = np.concatenate([x.flux_diffuse.astype(np.float64).sum(-1).ravel() for x in mine])
+            y = np.concatenate([x.position.astype(np.float64).reshape(-1, 3) + x.frame_origin for x in mine])
+            mu = (w[:, None] * y).sum(0) / w.sum()
+            np.testing.assert_allclose(v.mean[2 * li], mu, atol=2e-5, err_msg=f"light {li}")
+    finally:
+        r.close()
+
+
+@pytest.mark.parametrize("emission", ["vmf", "clamped_cosine"])
+def test_shading_a_set_is_the_sum_of_its_vsgls(emission):
+    """Superposition: K VSGLs of different lobes shade as the sum of each shaded alone."""
+    rng = np.random.default_rng(2)
+    k = 5
+    unit = lambda a: a / np.linalg.norm(a, axis=1, keepdims=True)
+    vs = VSGLSet(rng.uniform(-0.5, 0.5, (k, 3)) + [0, 0, 1.0], rng.uniform(0.001, 0.05, k),
+                 Lobe(unit(rng.normal(size=(k, 3)) + [0, 0, -2]), rng.uniform(0.05, 2.2, k), rng.uniform(0.1, 1, (k, 3))),
+                 Lobe(unit(rng.normal(size=(k, 3)) + [0, 0, -2]), rng.uniform(5, 300, k), rng.uniform(0.1, 1, (k, 3))))
+    x = np.zeros((16, 3)); x[:, :2] = rng.uniform(-0.5, 0.5, (16, 2))
+    nrm = np.tile([0, 0, 1.0], (16, 1))
+    v = unit(rng.normal(size=(16, 3)) * [1, 1, 0] + [0, 0, 1.0])
+    kw = dict(diffuse_emission=emission)
+    got = sgmath.shade_points(vs, x, nrm, v, [0.7] * 3, [0.3] * 3, 0.4, **kw)
+    one = lambda i: VSGLSet(vs.mean[i:i + 1], vs.variance[i:i + 1],
+                            Lobe(vs.diffuse.axis[i:i + 1], vs.diffuse.sharpness[i:i + 1], vs.diffuse.intensity[i:i + 1]),
+                            Lobe(vs.specular.axis[i:i + 1], vs.specular.sharpness[i:i + 1], vs.specular.intensity[i:i + 1]))
+    want = sum(sgmath.shade_points(one(i), x, nrm, v, [0.7] * 3, [0.3] * 3, 0.4, **kw).astype(np.float64) for i in range(k))
+    np.testing.assert_allclose(got, want, rtol=1e-5)
