@@ -1,8 +1,13 @@
 """`vsgl-cl bench`: the harness writes its table and data, and what it measures is consistent."""
 import json
+import math
 import os
+import types
 
-from vsgl_cl import cli
+import numpy as np
+import pytest
+
+from vsgl_cl import bench, cli
 from test_scenes import SCENE_FILES, SCENE_IDS
 
 
@@ -190,3 +195,73 @@ def test_shipped_scenes_are_listed_and_load():
     assert [os.path.basename(p) for p in found] == sorted(os.path.basename(p) for p in SCENE_FILES)
     for p in found:
         assert vsgl_cl.load_scene(p).triangles.size > 0
+
+
+# --------------------------------------------------------------------------- a mutation audit (helper 39)
+def test_pareto_front_by_hand():
+    """lower is better in both; dominated rows and rows without a score are off the front."""
+    rows = [{"total_ms": t, "relmse": e} for t, e in
+            [(1.0, 0.5), (2.0, 0.4), (2.0, 0.3), (3.0, 0.3), (0.5, None), (4.0, 0.1), (5.0, 0.2), (0.9, 0.9)]]
+    bench.mark_pareto(rows)
+    assert [r["pareto"] for r in rows] == [True, False, True, False, False, True, False, True]
+
+
+class _Frame:
+    def __init__(self, timings):
+        self.timings = timings
+
+
+class _FakeRenderer:
+    def __init__(self, seq):
+        self.seq = iter(seq)
+
+    def render(self, method, **opts):
+        return _Frame(next(self.seq))
+
+
+def test_timed_medians_exclude_the_warmup_and_device_is_the_median_of_frame_sums():
+    warm = {"sg_shading": 100.0, "direct": 100.0, "embree_gbuffer": 7.0, "total": 1000.0}
+    fr = [{"sg_shading": 1.0, "direct": 10.0, "embree_gbuffer": 1.0, "total": 20.0},
+          {"sg_shading": 10.0, "direct": 1.0, "embree_gbuffer": 2.0, "total": 30.0},
+          {"sg_shading": 5.0, "direct": 5.0, "embree_gbuffer": 3.0, "total": 25.0}]
+    st, last = bench.timed(_FakeRenderer([warm] + fr), "vsgl", runs=3, warmup=1)
+    assert st["sg_shading"] == 5.0 and st["direct"] == 5.0 and st["total"] == 25.0
+    assert st["device"] == 11.0            # frame sums 11, 11, 10 (the sum of medians would be 10)
+    assert last.timings is fr[-1]
+    (a, _), (b, _) = bench.interleaved([_FakeRenderer([warm] + fr), _FakeRenderer([warm] + fr[::-1])], "vsgl", runs=3)
+    assert a["device"] == b["device"] == 11.0 and a["total"] == 25.0
+
+
+def test_device_ms_sums_every_opencl_stage_and_nothing_else():
+    t = {k: float(2 ** i) for i, k in enumerate(bench.DEVICE_STAGES)}
+    t.update({"embree_gbuffer": 1000.0, "total": 5000.0, "reference": 7000.0})
+    assert bench.device_ms(_Frame(t)) == float(2 ** len(bench.DEVICE_STAGES) - 1)
+    assert set(bench.DEVICE_STAGES) == {"direct", "mip_moments", "mip_reduce", "vsgl_generate", "sg_shading", "vpl_gather"}
+
+
+def test_flicker_noise_floor_is_the_second_sequence_over_sqrt2(monkeypatch):
+    """Reference sequence 1: all ones; sequence 2 alternates 1 and 1.2: flicker_index(seq2, seq1)
+    = 0.2, so a perfect method would score 0.2 / sqrt(2)."""
+    one = np.ones((4, 4, 3))
+    seqs = {1: [one, one, one], 2: [one, one * 1.2, one]}
+    monkeypatch.setattr(bench, "_fixed_noise_references", lambda r, idx, spp, k: [x.copy() for x in seqs[k]])
+
+    class R:
+        def render(self, method, frame=0, **o):
+            return types.SimpleNamespace(aovs={"indirect": one.astype(np.float32)})
+
+    scene = types.SimpleNamespace(animation=types.SimpleNamespace(frames=3))
+    out = bench._flicker(scene, R(), 64, 3, True, lambda *a: None)
+    assert out["noise_floor"] == pytest.approx(0.2 / math.sqrt(2))
+    assert out["frames"] == [0, 1, 2] and out["reference_spp"] == 16
+    assert all(r["flicker_index"] == 0.0 for r in out["rows"])
+
+
+def test_accuracy_rows_total_time_includes_embree():
+    """total_ms is the frame's wall time (Embree rays included), device_ms only its OpenCL stages:
+    every row's total exceeds its device time, and the Pareto front is of total time."""
+    res = _quick_accuracy(runs=1)
+    for r in res["rows"]:
+        assert r["total_ms"] > r["device_ms"] > 0, r["label"]
+        assert r["device_ms"] == pytest.approx(sum(r["stages"].get(k, 0.0) for k in bench.DEVICE_STAGES), rel=1e-9) \
+            or r["runs"] > 1, r["label"]

@@ -144,3 +144,21 @@ def test_hostile_json_is_refused_with_a_message(tmp_path, text, why):
     with pytest.raises(ValueError, match=why) as e:
         bc.load(str(p))
     assert str(e.value).startswith(str(p))
+
+
+def test_every_x_first_row_divides_its_own_throughput():
+    files = [os.path.join(os.path.dirname(__file__), "..", "bench", "results", f)
+             for f in ("kernels_pocl3.0.json", "kernels_pocl3.1.json", "kernels_intel2026.2.json")]
+    res = [bc.load(f) for f in files]
+    md = bc.compare_table(res, files)
+    cells = {}
+    for line in md.splitlines():
+        parts = [c.strip() for c in line.split("|")[1:-1]]
+        if parts and parts[0].endswith(", x first"):
+            cells[parts[0][:-len(", x first")]] = parts[1:]
+    want = {"SG shading": ("sg_shading", "pairs_per_s"), "VPL gather": ("vpl_gather", "pairs_per_s"),
+            "mip reduction": ("mip_reduce", "gb_per_s"), "pyramid (moments + reduction)": ("pyramid", "texels_per_s")}
+    assert set(cells) == set(want)
+    for label, (stage, field) in want.items():
+        base = res[0]["stages"][stage][field]
+        assert cells[label] == [f"{r['stages'][stage][field] / base:.2f}x" for r in res], label

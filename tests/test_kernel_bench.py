@@ -3,6 +3,7 @@ device's, and the --quick harness output (structure and consistency) on tiny inp
 import json
 import math
 import os
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -348,3 +349,277 @@ def test_theoretical_peak_without_lanes_or_clock(monkeypatch):
     assert pk["gflops"] == pytest.approx(2 * 2.1 * 16 * 2 * 2) and "cpuinfo" in pk["assumed"]
     monkeypatch.setattr(kb, "_cpu_mhz", lambda: 0)
     assert kb.theoretical_peak(_FakeDevice("cpu", 2, 0))["gflops"] is None
+
+
+# --------------------------------------------------------------------------- a mutation audit (helper 39)
+# Each test below failed on a mutant that passed the suite: a ratio from the wrong quantity, bytes
+# or flops miscounted, R^2 uncentred, the warm-up kept, a peak formula, the numpy oracle not
+# skipping what the kernel skips, pm_* names mapped to another built-in, pmath.h's constants
+# counted as flops (a real miscount: 618 flops a pair for 615).
+# ------------------------------------------------------------------ linear_fit
+def test_linear_fit_r2_is_the_centred_coefficient():
+    """[1,3,2,4] on [1,2,3,4]: slope 0.8, intercept 0.5, residuals -.3 .9 -.9 .3: SS_res 1.8;
+    SS_tot about the mean 2.5 = 5; R^2 = 1 - 1.8/5 = 0.64. (mutants r2_uncentered: 0.94,
+    r2 squared: 0.41)."""
+    fit = kb.linear_fit([1, 2, 3, 4], [1, 3, 2, 4])
+    assert fit["slope"] == pytest.approx(0.8) and fit["intercept"] == pytest.approx(0.5)
+    assert fit["r2"] == pytest.approx(0.64, abs=1e-12)
+    # a flat-ish noisy series far from 0: uncentred R^2 would be ~1
+    fit = kb.linear_fit([1, 2, 3, 4], [100, 101, 100, 101])
+    assert fit["r2"] == pytest.approx(0.2, abs=1e-12)   # SS_res 0.8, SS_tot 1
+
+
+# ------------------------------------------------------------------ theoretical peak
+class _Dev:
+    def __init__(self, kind, units, mhz, cc=None):
+        import pyopencl as cl
+
+        self.type = {"cpu": cl.device_type.CPU, "gpu": cl.device_type.GPU}[kind]
+        self.max_compute_units, self.max_clock_frequency = units, mhz
+        if cc is not None:
+            self.compute_capability_major_nv, self.compute_capability_minor_nv = cc
+
+
+@pytest.mark.parametrize("flags, lanes, ports", [({"avx", "avx2", "fma"}, 8, 2), ({"avx"}, 8, 1),
+                                                 ({"sse2"}, 4, 1), ({"avx512f", "avx", "fma"}, 16, 2)])
+def test_theoretical_peak_of_cpus(monkeypatch, flags, lanes, ports):
+    """cores x clock x lanes x 2 x FMA ports, lanes 16 (AVX-512) / 8 (AVX) / 4, 2 ports with FMA."""
+    monkeypatch.setattr(kb, "_cpu_flags", lambda: flags)
+    pk = kb.theoretical_peak(_Dev("cpu", 4, 3000))
+    assert (pk["lanes"], pk["fma_ports"]) == (lanes, ports)
+    assert pk["gflops"] == pytest.approx(4 * 3.0 * lanes * 2 * ports)
+
+
+def test_theoretical_peak_of_ada():
+    """Compute capability 8.9 (Ada, e.g. L4/RTX 40): 128 FP32 lanes per SM."""
+    assert kb.theoretical_peak(_Dev("gpu", 58, 2040, (8, 9)))["lanes"] == 128
+
+
+# ------------------------------------------------------------------ compare_shading (the oracle check)
+def test_compare_shading_reports_the_largest_difference_over_a_floored_value():
+    b = np.ones((100, 3))
+    a = b.copy()
+    a[3, 1] = 1.1                    # 10% off
+    b[7, 2], a[7, 2] = 1e-3, 2e-3    # a dim pixel, 100% off: far above the 1e-6 floor, so it counts
+    b[9, 0], a[9, 0] = 1e-9, 5e-7    # below the floor (1e-6 of the median 1): (5e-7 - 1e-9) / 1e-6
+    out = kb.compare_shading((a, a), (b, b))
+    assert out["max_rel_diff_diffuse"] == pytest.approx(1.0)
+    assert out["max_rel_diff_glossy"] == pytest.approx(1.0)
+
+
+# ------------------------------------------------------------------ cost model
+def test_cost_model_uses_the_named_costs():
+    """/ costs div (not recip), ?: plain_select, a built-in its plain form only where plain_math
+    has its bit, + - * neg cmp one probe flop; int/mem/logic nothing."""
+    names = ["div", "recip", "plain_select", "exp", "plain_exp", "erf", "plain_erf"]
+    b = {n: {"ns_per_call_lane": float(i + 2)} for i, n in enumerate(names)}
+    per_pair = Counter({"/": 2, "?:": 1, "exp": 3, "erf": 1, "*": 5, "cmp": 1, "int": 7, "mem": 2, "logic": 1})
+    for mask, exp_cost, erf_cost in ((0, b["exp"], b["erf"]), (2, b["plain_exp"], b["erf"]),
+                                     (4, b["exp"], b["plain_erf"])):
+        rows = {r["op"]: r for r in kb.cost_model(per_pair, b, 0.25, mask)}
+        assert set(rows) == {"/", "?:", "exp", "erf", "*", "cmp"}
+        assert rows["/"]["ns_each"] == b["div"]["ns_per_call_lane"]
+        assert rows["?:"]["ns_each"] == b["plain_select"]["ns_per_call_lane"]
+        assert rows["exp"]["ns_each"] == exp_cost["ns_per_call_lane"], mask
+        assert rows["erf"]["ns_each"] == erf_cost["ns_per_call_lane"], mask
+        assert rows["*"]["ns_per_pair"] == 5 * 0.25 and rows["cmp"]["ns_each"] == 0.25
+
+
+# ------------------------------------------------------------------ timing helpers
+def test_interleave_drops_the_warmup_and_alternates():
+    calls = []
+
+    def mk(name):
+        def f():
+            calls.append(name)
+            return {name: float(len(calls))}
+        return f
+
+    out = kb.interleave({"a": mk("a"), "b": mk("b")}, runs=3, warmup=2)
+    assert calls == ["a", "b"] * 5
+    assert out == {"a": [5.0, 7.0, 9.0], "b": [6.0, 8.0, 10.0]}
+
+
+def test_repeated_returns_the_mean_of_one_call():
+    seq = iter([1.0, 2.0, 3.0, 6.0])
+    r = kb._repeated(lambda: {"x": next(seq)}, 4)
+    assert r() == {"x": pytest.approx(3.0)}
+    fn, reps = kb._filling(lambda: {"x": 0.01}, 0.1, 64)
+    assert reps == 10 and fn() == {"x": pytest.approx(0.01)}
+
+
+# ------------------------------------------------------------------ probes with a fake runtime
+class _Ev:
+    class profile:
+        start, end = 0, 2_000_000   # 2 ms
+
+    def wait(self):
+        pass
+
+
+class _FakeRT:
+    def __init__(self):
+        class D:
+            max_compute_units = 2
+        self.device, self.events, self.vw = D(), [], 16
+        self.buffers = []
+
+    def buffer(self, array=None, nbytes=None, write=False):
+        self.buffers.append(array.nbytes if array is not None else nbytes)
+        return object()
+
+    def kernel(self, *a, **k):
+        return "kernel"
+
+    def run(self, *a, **k):
+        return _Ev()
+
+
+def test_fma_probe_flops_are_chains_x_width_x_2_per_step():
+    rt = _FakeRT()
+    p = kb.Probes(rt)
+    p._time = lambda k, iters, *a: 0.5
+    p._calibrated = lambda k, ms, *a, iters=16: 100
+    rows = p.fma_shapes((1, 4, 16), (8, 16), (0,), 1.0, 3)
+    for r in rows:
+        assert r["flop"] == 2 * r["chains"] * r["vw"] * 100 * p.items
+        assert r["gflops"] == pytest.approx(r["flop"] / 0.5 * 1e-9)
+
+
+def test_copy_bytes_are_read_plus_write_of_its_buffer():
+    rt = _FakeRT()
+    p = kb.Probes(rt)
+    rt.buffers.clear()
+    want = 2_097_120
+    _, nbytes, info = p.copy_runner(want, runs=1)
+    src = rt.buffers[0]            # the source buffer (np.ones of n floats), then the destination
+    assert rt.buffers[1] == src and nbytes == 2 * src
+    assert want <= nbytes < want + 8 * 4096
+    assert all(v == pytest.approx(nbytes / 2e-3 * 1e-9) for v in info["gb_per_s_by_shape"].values())
+
+
+# ------------------------------------------------------------------ mip bytes (needs the device)
+def test_mip_bytes_is_the_pyramid():
+    """Level 0 once plus every coarser level once = the pyramid buffer, all lobe kinds, all faces."""
+    pipe = kb.Pipeline({**TINY, "pixels": 16, "rsm": 16, "vsgls": 8})
+    try:
+        assert pipe.mip_bytes() == pipe.pyr.buffer.size
+        assert pipe.mip_bytes() == 16 * 3 * len(pipe.lobes) * sum(4 ** l for l in range(5)) * pipe.vpls.nfaces
+    finally:
+        pipe.close()
+
+
+# ------------------------------------------------------------------ numpy_shade skips what the kernel skips
+def test_numpy_shade_skips_terms_whose_coefficient_is_zero(monkeypatch):
+    """opencl_vs_numpy times numpy_shade 'each term only for the pixels whose rho_d or k_s keeps it':
+    with k_s = 0 everywhere the glossy term (the only user of erf, via the vMF hemisphere
+    fraction) must not be evaluated at all. (Mutant `sum(1) >= 0`: same output, 1.47x the time.)"""
+    erf, erfc, name = kb._erf_funcs()
+    seen = {"erf": 0}
+
+    def counting_erf(x):
+        seen["erf"] += np.size(x)
+        return erf(x)
+    monkeypatch.setattr(kb, "_erf_funcs", lambda: (counting_erf, erfc, name))
+    vs, x, n, v, kd, ks, rough = _inputs(0, False)
+    alpha = np.maximum(rough.astype(np.float32) ** 2, np.float32(2.0 ** -31))
+    rec = vs.pack().reshape(-1, 5, 4)
+    kb.numpy_shade(rec, x, n, v, kd, ks, alpha)
+    assert seen["erf"] > 0
+    seen["erf"] = 0
+    _, gs = kb.numpy_shade(rec, x, n, v, kd, np.zeros_like(ks), alpha)
+    assert seen["erf"] == 0 and not gs.any()
+
+
+def test_pm_names_count_as_their_builtin():
+    """By hand from sg.h: sg_psi_at_scaled calls pm_exp_neg (exp), pm_expm1_small (expm1) and
+    pm_erfc_scaled (erfc); sg_hemi_factor pm_erf twice; vmf_hemisphere_fraction adds pm_exp_neg and
+    pm_expm1_from. (Mutants mapping erfc_scaled -> erf or exp_neg -> expm1 keep the flop total and
+    move the cost model's prediction 15.13 -> 15.88 / 16.18 ns on the committed PoCL 3.1 costs.)"""
+    fn = kb.shading_op_counts()["functions"]
+    pick = lambda c: {k: c[k] for k in ("exp", "expm1", "erf", "erfc") if c[k]}
+    assert pick(fn["sg_psi_at"]) == {"exp": 1, "expm1": 1, "erfc": 1}
+    assert pick(fn["sg_hemi_factor"]) == {"erf": 2}
+    assert pick(fn["vmf_hemisphere_fraction"]) == {"exp": 1, "expm1": 1, "erf": 2}
+
+
+def _items(res):
+    return max(4096, 256 * int(res["device"]["compute_units"]))   # Probes.items
+
+
+def test_fma_probe_flop_is_two_x_chains_x_width_x_iters_x_items(quick_run):
+    _, res, _ = quick_run
+    n = _items(res)
+    for s in res["fma_probe_shapes"] + [res["fma_probe_best"]]:
+        assert s["flop"] == 2 * s["chains"] * s["vw"] * s["iters"] * n, s
+    best = res["fma_probe_best"]
+    assert res["stages"]["fma_probe"]["gflops"] == pytest.approx(best["flop"] / (res["stages"]["fma_probe"]["ms"] * 1e6))
+
+
+def test_copy_and_mip_bytes(quick_run):
+    _, res, _ = quick_run
+    st = res["stages"]
+    mip, copy = st["mip_reduce"]["bytes"], st["copy"]["bytes"]
+    # 3 float4 per lobe kind per texel, level 0 once and every coarser level once
+    lobes = res["defines"]["HAVE_DIFFUSE_LOBES"] + res["defines"]["HAVE_SPECULAR_LOBES"]
+    n = int(round((res["rsm_texels"]) ** 0.5))   # cornell_glossy: one spot light, one face
+    assert n * n == res["rsm_texels"]
+    assert mip == 48 * lobes * sum((n >> l) ** 2 for l in range(n.bit_length()))
+    # the copy moves (reads + writes) about the same bytes: 8 bytes per float copied, n a multiple of 4096
+    assert mip <= copy < mip + 8 * 4096 and copy % (8 * 4096) == 0
+    assert st["mip_reduce"]["gb_per_s"] == pytest.approx(mip / (st["mip_reduce"]["ms"] * 1e6))
+    assert st["copy"]["gb_per_s"] == pytest.approx(copy / (st["copy"]["ms"] * 1e6))
+
+
+def test_executed_fraction_is_the_per_group_count(quick_run):
+    """Every VW-pixel group needing a term runs the full path less the terms it skips; groups
+    needing none run nothing."""
+    _, res, _ = quick_run
+    fl, g, vw = res["flops"], res["flops"]["groups"], res["environment"]["vector_width"]
+    lobes = fl["active_lobes"]["diffuse"] + fl["active_lobes"]["specular"]
+    fpp = fl["per_pixel_measured_set"]
+    executed = vw * ((g["count"] - g["none"]) * fpp
+                     - lobes * (fl["shade_diffuse"] * (g["no_diffuse"] - g["none"])
+                                + fl["shade_glossy"] * (g["no_glossy"] - g["none"])))
+    assert fl["executed_fraction_at_most"] == pytest.approx(executed / (fpp * res["npad"]), rel=1e-12)
+
+
+def test_ratios_follow_from_their_stages(quick_run):
+    _, res, _ = quick_run
+    st, r, k = res["stages"], res["ratios"], res["vsgls"]
+    assert r["vsgl_vs_vpl_cost"] == pytest.approx((st["sg_shading"]["ms"] / k) /
+                                                  (st["vpl_gather"]["ms"] / st["vpl_gather"]["vpls"]))
+    assert st["vpl_gather"]["pairs_per_s"] == pytest.approx(res["npad"] * st["vpl_gather"]["vpls"] / st["vpl_gather"]["ms"] * 1e3)
+    assert st["sg_shading"]["pairs_per_s"] == pytest.approx(res["npad"] * k / st["sg_shading"]["ms"] * 1e3)
+    em = res["embree"]
+    assert r["embree_pipeline_vs_bare"] == pytest.approx(em["pipeline_rays_per_s"] / em["bare_rays_per_s"])
+    n = res["numpy"]
+    assert r["opencl_vs_numpy"] == pytest.approx(n["numpy_ms"] * n["pixels"] / n["numpy_pixels"] / n["opencl_ms"])
+
+
+def test_cost_model_measured_is_full_path_equivalent_for_switched_off_lobes(quick_run):
+    _, res, _ = quick_run
+    fl, k = res["flops"], res["vsgls"]
+    want = res["stages"]["sg_shading"]["ms"] * 1e6 / (res["npad"] * k) * k * fl["per_pair"] / fl["per_pixel_measured_set"]
+    assert res["cost_model"]["measured_ns_per_pair"] == pytest.approx(want)
+
+
+def test_pmath_literal_macros_fold_in_the_op_count():
+    """sg_psi_at_scaled compares `a > -PM_EXPM1_SERIES_MAX` (pmath.h: 0.693147f): a constant the
+    compiler folds. kernel_sources() leaves pmath.h out, so the counter takes it for a variable and
+    counts its minus as a flop. Hand count of sg_psi_at (sg.h): clamp; t*z, tz*tz, neg, exp, *SCALE;
+    t*t, z*z, -1, *; g - gz, expm1, gz*, select; -tz, erfc, z*, +, 0.5*, m*inv_t, -; clamp, 1+z,
+    0.5*, *SCALE, select; du*f, +, 2*; *UNSCALE = 30, two unary minus."""
+    c = kb.shading_op_counts()
+    assert c["functions"]["sg_psi_at"]["neg"] == 2
+    assert kb.flops(c["functions"]["sg_psi_at"]) == 30
+
+
+def test_cost_model_reports_the_full_path_equivalent_too(quick_run):
+    """The cost model predicts a full-path pair; the measured time a pair is scaled for switched-off
+    lobes, not for the terms the kernel skips per pixel group, so the table also gives it over the
+    executed fraction (a lower bound of the full path's cost)."""
+    _, res, _ = quick_run
+    cm, fl = res["cost_model"], res["flops"]
+    assert cm["measured_ns_per_full_path_pair_at_least"] == pytest.approx(
+        cm["measured_ns_per_pair"] / fl["executed_fraction_at_most"])

@@ -471,7 +471,10 @@ def flops(count: Counter) -> int:
     return int(sum(v for k, v in count.items() if k not in _NOT_FLOPS))
 
 
-def kernel_sources(names=("common.h", "ggx.h", "sg.h", "sg_shading.cl")) -> list[str]:
+def kernel_sources(names=("pmath.h", "common.h", "ggx.h", "sg.h", "sg_shading.cl")) -> list[str]:
+    """The shading sources the op counter reads, pmath.h first: its constants (PM_EXPM1_SERIES_MAX)
+    fold like any literal (left out, `-PM_EXPM1_SERIES_MAX` counted a flop: 618 a pair for 615),
+    and its pm_* names still count as the built-in each stands for."""
     from .device import kernel_dir
 
     out = []
@@ -1660,7 +1663,11 @@ def _run(P, pipe, say, t_start, quick):
 
     ns_per_flop = 1.0 / stages["fma_probe"]["gflops"]
     cm = cost_model(counts["per_pair"], builtins, ns_per_flop, rt.plain_math)
+    # measured time a pair, scaled to both lobes where some are switched off (like the prediction);
+    # the kernel also skips terms per VW-pixel group, so per full-path pair it took at least this
+    # over the executed fraction (reported beside it)
     measured_ns_pair = t["sg_shading"] / (npad * K) * 1e9 * (K * f_pair / max(flops_per_pixel, 1))
+    executed_fraction = executed / (flops_per_pixel * npad)
 
     ratios = {
         "shading_vs_fma_probe": stages["sg_shading"]["gflops"] / stages["fma_probe"]["gflops"],
@@ -1683,7 +1690,7 @@ def _run(P, pipe, say, t_start, quick):
     }
     ratio_range = {k: [float(min(v)), float(max(v))] for k, v in per_run.items()}
     fl = {"per_pair": f_pair, "per_lobe": f_lobe, "per_pixel_measured_set": flops_per_pixel,
-          "shade_diffuse": f_d, "shade_glossy": f_s, "executed_fraction_at_most": executed / (flops_per_pixel * npad),
+          "shade_diffuse": f_d, "shade_glossy": f_s, "executed_fraction_at_most": executed_fraction,
           "groups": {"count": int(need_d.size), "no_diffuse": int(np.sum(~need_d)), "no_glossy": int(np.sum(~need_s)),
                      "none": int(np.sum(~(need_d | need_s)))},
           "active_lobes": {"diffuse": n_d, "specular": n_s, "vsgls": K},
@@ -1706,7 +1713,8 @@ def _run(P, pipe, say, t_start, quick):
         "numpy": numpy_res,
         "scaling": scaling, "embree": embree, "whatif": whatif,
         "cost_model": {"rows": cm, "predicted_ns_per_pair": float(sum(r["ns_per_pair"] for r in cm)),
-                       "measured_ns_per_pair": measured_ns_pair},
+                       "measured_ns_per_pair": measured_ns_pair,
+                       "measured_ns_per_full_path_pair_at_least": measured_ns_pair / max(executed_fraction, 1e-12)},
         "elapsed_s": time.perf_counter() - t_start,
     }
 
@@ -1849,8 +1857,11 @@ def table(res: dict) -> str:
             L.append(f"| {k}{' = the pipeline' if v['pipeline'] else ''} | {v['ms']:.2f} | {v['vs_vpl_gather']:.2f} | "
                      f"{v['max_rel_diff']:.1e} |")
     cm = res["cost_model"]
+    full = cm.get("measured_ns_per_full_path_pair_at_least")   # absent in results from before it
     L += ["", f"## Cost model of one pixel-VSGL pair (both lobes): predicted {cm['predicted_ns_per_pair']:.1f} ns, "
-              f"measured {cm['measured_ns_per_pair']:.1f} ns", "", "| op | count | ns each | ns per pair | share |",
+              f"measured {cm['measured_ns_per_pair']:.1f} ns"
+              + (f" (at least {full:.1f} ns per full-path pair: the kernel skips terms per pixel group)" if full else ""),
+          "", "| op | count | ns each | ns per pair | share |",
           "| --- | ---: | ---: | ---: | ---: |"]
     tot = max(cm["predicted_ns_per_pair"], 1e-12)
     for row in cm["rows"][:14]:
