@@ -370,29 +370,19 @@ def test_linear_fit_r2_is_the_centred_coefficient():
 
 
 # ------------------------------------------------------------------ theoretical peak
-class _Dev:
-    def __init__(self, kind, units, mhz, cc=None):
-        import pyopencl as cl
-
-        self.type = {"cpu": cl.device_type.CPU, "gpu": cl.device_type.GPU}[kind]
-        self.max_compute_units, self.max_clock_frequency = units, mhz
-        if cc is not None:
-            self.compute_capability_major_nv, self.compute_capability_minor_nv = cc
-
-
 @pytest.mark.parametrize("flags, lanes, ports", [({"avx", "avx2", "fma"}, 8, 2), ({"avx"}, 8, 1),
                                                  ({"sse2"}, 4, 1), ({"avx512f", "avx", "fma"}, 16, 2)])
 def test_theoretical_peak_of_cpus(monkeypatch, flags, lanes, ports):
     """cores x clock x lanes x 2 x FMA ports, lanes 16 (AVX-512) / 8 (AVX) / 4, 2 ports with FMA."""
     monkeypatch.setattr(kb, "_cpu_flags", lambda: flags)
-    pk = kb.theoretical_peak(_Dev("cpu", 4, 3000))
+    pk = kb.theoretical_peak(_FakeDevice("cpu", 4, 3000))
     assert (pk["lanes"], pk["fma_ports"]) == (lanes, ports)
     assert pk["gflops"] == pytest.approx(4 * 3.0 * lanes * 2 * ports)
 
 
 def test_theoretical_peak_of_ada():
     """Compute capability 8.9 (Ada, e.g. L4/RTX 40): 128 FP32 lanes per SM."""
-    assert kb.theoretical_peak(_Dev("gpu", 58, 2040, (8, 9)))["lanes"] == 128
+    assert kb.theoretical_peak(_FakeDevice("gpu", 58, 2040, (8, 9)))["lanes"] == 128
 
 
 # ------------------------------------------------------------------ compare_shading (the oracle check)
