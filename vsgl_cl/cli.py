@@ -297,10 +297,7 @@ def _bench_run(a) -> int:
         path = scene_path(a.scene)
         scene = load_scene(path)   # bad input fails here, before any work
         _check_flags({"reference_spp": a.spp} if a.spp is not None else {})
-        out = a.out or _results_dir(a.quick)
-        if os.path.exists(out) and not os.path.isdir(out):
-            raise ValueError(f"--out: {out!r} is not a folder")
-        stem = os.path.join(out, file_stem(scene.name))
+        stem = os.path.join(a.out or _results_dir(a.quick), file_stem(scene.name))
         for ext in (".json", ".md", ".png"):   # the scene's name makes the file names
             check_writable(stem + ext, "--out" if a.out else "name (the output files')", create_folders=True)
         try:   # the plot is written last: fail before the sweep, in one line

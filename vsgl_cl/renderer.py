@@ -193,9 +193,9 @@ _FLT_MAX = float(np.finfo(np.float32).max)
 def _add_saturating(a, b):
     """a + b of non-negative float32 images, saturating at FLT_MAX as the kernels' outputs do (two
     saturated AOVs summed to +inf)."""
-    if float(a.max(initial=0)) + float(b.max(initial=0)) <= _FLT_MAX:
-        return a + b
-    return np.minimum(a.astype(np.float64) + b, _FLT_MAX).astype(np.float32)
+    with np.errstate(over="ignore"):
+        s = a + b
+    return np.minimum(s, _FLT_MAX, out=s)
 
 
 def render(scene, method: str | None = None, device=None, **options) -> Frame:

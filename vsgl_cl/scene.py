@@ -93,8 +93,7 @@ def _int(v, path, lo=None, hi=None) -> int:
 
 def _vec(v, path, n=3, **bounds) -> np.ndarray:
     if not isinstance(v, (list, tuple)) or len(v) != n:
-        got = f"a list of {len(v)}" if isinstance(v, (list, tuple)) else _describe(v)
-        _fail(path, f"must be a list of {n} numbers, got {got}")
+        _fail(path, f"must be a list of {n} numbers, got {_describe(v)}")
     return np.array([_num(x, f"{path}[{i}]", **bounds) for i, x in enumerate(v)], dtype=np.float64)
 
 
@@ -155,7 +154,9 @@ def _describe(v):
         return _fmt(v)
     if isinstance(v, str):
         return repr(v) if len(v) < 40 else "a string"
-    return {list: "a list", tuple: "a list", dict: "an object"}.get(type(v), type(v).__name__)
+    if isinstance(v, (list, tuple)):
+        return f"a list of {len(v)}"
+    return {dict: "an object"}.get(type(v), type(v).__name__)
 
 
 def _unit(v: np.ndarray, path: str) -> np.ndarray:
@@ -531,8 +532,7 @@ def load_scene(src, base_dir=None) -> Scene:
 
 def _parse(d, base, source) -> Scene:
     if not isinstance(d, Mapping):
-        _fail(f"{source}" if source else "scene", "must be a JSON object, got " +
-              (f"a list of {len(d)}" if isinstance(d, (list, tuple)) else _describe(d)))
+        _fail(f"{source}" if source else "scene", f"must be a JSON object, got {_describe(d)}")
     _dict(d, "", required=("format", "camera", "materials", "lights", "objects"),
           optional=("name", "description", "render", "animation"))
     if d["format"] != 1 or isinstance(d["format"], bool):
