@@ -58,3 +58,23 @@ def pipeline(d, rsm_resolution=32):
     vpls = pyramid.upload_vpls(r.runtime, r.scene, rsms)
     pyr = pyramid.build_pyramid(r.runtime, vpls)
     return r, rsms, vpls, pyr
+
+
+
+def whole_pixels(scene, tracer, k=4):
+    """(H, W) bool: pixels all of whose k x k sub-pixel camera rays (the G-buffer at k times the
+    resolution, whose pixel centres are those sub-pixel points) hit the centre's material with
+    its shading normal: pixels wholly on one face of their centre's surface, where the
+    reference's footprint average and the G-buffer methods' centre value estimate the same."""
+    import numpy as np
+    from vsgl_cl import raycast
+
+    w, h = scene.camera.width, scene.camera.height
+    centre = raycast.render_gbuffer(scene, tracer)
+    fine = raycast.render_gbuffer(scene.with_resolution(k * w, k * h), tracer)
+    mat = fine.material.reshape(h, k, w, k)
+    nrm = fine.normal.reshape(h, k, w, k, 3)
+    same = (mat == centre.material[:, None, :, None]) & (
+        np.sum(nrm * centre.normal[:, None, :, None, :], axis=-1) > 0.9999)
+    return (centre.material >= 0) & same.all(axis=(1, 3))
+

@@ -19,6 +19,7 @@ import pytest
 import vsgl_cl
 from vsgl_cl import raycast, reference
 from oracles import ggx_brdf
+from scenes_util import whole_pixels
 
 SCENES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "scenes")
 ROOM_HALF = 3.0   # plates of 6 x 6 at distance 1: most bounce rays hit the other plate
@@ -61,16 +62,17 @@ def _ceiling_radiance(Y, rho, light, intensity):
     return np.asarray(rho) / np.pi * (intensity * np.clip(-dl[:, 1], 0, None) / rl ** 3)[:, None]
 
 
-def _pixel_nodes(r, order, plane_y, half):
+def _pixel_nodes(r, order, plane_y, half, span=(0.0, 1.0)):
     """Tensor Gauss-Legendre sub-pixel positions (order^2 per pixel) mapped through the camera
     model of raycast.camera_rays onto the plane y = plane_y: -> (points (P, K, 3), unit
     directions to the camera (P, K, 3), weights (K,) summing to 1 over the pixel's image-plane
-    square). Asserts every point lies on the plate [-half, half]^2 (the centre's surface)."""
+    square, or over its columns span[0]..span[1] (pixel units) of it). Asserts every point lies on
+    the plate [-half, half]^2 (the centre's surface)."""
     cam = r.scene.camera
     th = np.tan(np.radians(cam.fov_y_deg) / 2)
     tw = th * cam.width / cam.height
     g, gw = np.polynomial.legendre.leggauss(order)
-    sx, sy = np.meshgrid(0.5 * (g + 1), 0.5 * (g + 1))
+    sx, sy = np.meshgrid(span[0] + (span[1] - span[0]) * 0.5 * (g + 1), 0.5 * (g + 1))
     row, col = np.divmod(np.arange(cam.height * cam.width), cam.width)
     cx = ((col[:, None] + sx.ravel()) / cam.width * 2 - 1) * tw
     cy = (1 - (row[:, None] + sy.ravel()) / cam.height * 2) * th
@@ -82,10 +84,11 @@ def _pixel_nodes(r, order, plane_y, half):
     return x, -d, np.outer(0.5 * gw, 0.5 * gw).ravel()
 
 
-def _footprint_mean(r, fn, order, plane_y, half):
+def _footprint_mean(r, fn, order, plane_y, half, span=(0.0, 1.0)):
     """Per pixel (P, 3): the footprint average of fn(points (m, 3), unit views (m, 3)) -> (m, 3)
-    over the camera's hits on the plate at y = plane_y (Gauss-Legendre, order^2 nodes a pixel)."""
-    x, v, w = _pixel_nodes(r, order, plane_y, half)
+    over the camera's hits on the plate at y = plane_y (Gauss-Legendre, order^2 nodes a pixel,
+    over the pixel's columns `span` as _pixel_nodes)."""
+    x, v, w = _pixel_nodes(r, order, plane_y, half, span)
     val = fn(x.reshape(-1, 3), v.reshape(-1, 3)).reshape(*x.shape[:2], 3)
     return np.einsum("pkc,k->pc", val, w)
 
@@ -288,17 +291,25 @@ def test_near_mirror_with_diffuse_mixture():
     assert abs(dif.sum() / want_d.sum() - 1) < 0.03
 
 
-def test_pixel_whose_surface_the_coverage_rays_miss_keeps_its_centre():
+CEILINGS = {"diffuse": {"diffuse": [0.8, 0.8, 0.8]},
+            "glossy": {"diffuse": [0.2, 0.2, 0.2], "specular": [0.6, 0.6, 0.6], "roughness": 0.4}}
+
+
+@pytest.mark.parametrize("ceiling", CEILINGS)
+def test_pixel_whose_surface_the_coverage_rays_miss_keeps_its_centre(ceiling):
     """A diffuse strip 1 cm above a diffuse floor, narrower than 1/8 pixel, under one column of
     pixel centres: the 8 x 8 coverage rays of those pixels all miss it (c = 0), so they cannot be
     averaged over; they keep the centre's hit with weight 1 (no division by c = 0) and must
-    estimate its value: the strip's one-bounce light from a lit diffuse ceiling (quadrature)."""
+    estimate its value: the strip's one-bounce light from a lit ceiling (quadrature). The glossy
+    ceiling's lobe is light-traced (alpha 0.16), but no light path can splat into a pixel of
+    c = 0, so strategies C and A must take it all there (they gave it up: helper 38)."""
     hz, rho, light, inten = 3.0, np.array([0.6, 0.6, 0.6]), np.array([0.3, 1.0, 0.2]), 2.0
+    cm = CEILINGS[ceiling]
     cam = {"position": [0, 2, 0], "look_at": [0, 0, 0], "up": [0, 0, -1], "fov_y_deg": 40, "resolution": [8, 8]}
     th = np.tan(np.radians(20.0))
     pw = 1.99 * 2 * th / 8                      # pixel width at the strip (y = 0.01)
     d = {"format": 1, "camera": cam, "materials": {"floor": {"diffuse": [0.5, 0.5, 0.5]}, "strip": {"diffuse": rho.tolist()},
-                                                   "ceiling": {"diffuse": [0.8, 0.8, 0.8]}},
+                                                   "ceiling": cm},
          "lights": [{"type": "point", "position": light.tolist(), "intensity": [inten] * 3}],
          "objects": [_quad([-3, 0, -3], [0, 0, 6], [6, 0, 0], "floor"), _quad([-4, hz, -4], [8, 0, 0], [0, 0, 8], "ceiling")]}
     r0 = vsgl_cl.Renderer(d)
@@ -314,18 +325,60 @@ def test_pixel_whose_surface_the_coverage_rays_miss_keeps_its_centre():
     dif, glo, err = _render(r, gb, 1024, seed=2)
     for a in (dif, glo, err):
         assert np.all(np.isfinite(a)) and np.all(a >= 0)
-    # Oracle: int L_ceiling cos_x cos_y / r^2 dA over the ceiling, rho/pi at the strip's centre hit.
-    Y, W = _plate_nodes(4.0, hz, 16)
-    Lc = _ceiling_radiance(Y, [0.8] * 3, light, inten)
-    want = np.array([np.sum((W * (hz - xi[1]) ** 2 / np.sum((Y - xi) ** 2, 1) ** 2)[:, None] * Lc, 0)
-                     for xi in x[on]]) * rho / np.pi
-    Y2, W2 = _plate_nodes(4.0, hz, 12)
-    want2 = np.array([np.sum((W2 * (hz - xi[1]) ** 2 / np.sum((Y2 - xi) ** 2, 1) ** 2)[:, None]
-                             * _ceiling_radiance(Y2, [0.8] * 3, light, inten), 0) for xi in x[on]]) * rho / np.pi
-    np.testing.assert_allclose(want2, want, rtol=1e-6)
+    # Oracle: int L_ceiling(y -> x) cos_x cos_y / r^2 dA over the ceiling, rho/pi at the strip's
+    # centre hit, L_ceiling = f(y; light, x) I cos_l / r_l^2 (oracles.ggx_brdf).
+    def strip(panels):
+        Y, W = _plate_nodes(4.0, hz, panels)
+        dl = light - Y
+        rl = np.linalg.norm(dl, axis=1)
+        e = inten * -dl[:, 1] / rl ** 3
+        down = np.tile([0.0, -1.0, 0.0], (len(Y), 1))
+        out = []
+        for xi in x[on]:
+            r2 = np.sum((Y - xi) ** 2, 1)
+            f = ggx_brdf(down, dl / rl[:, None], (xi - Y) / np.sqrt(r2)[:, None], cm["diffuse"],
+                         cm.get("specular", [0.0] * 3), cm.get("roughness", 1.0))
+            out.append(np.sum((W * e * (hz - xi[1]) ** 2 / r2 ** 2)[:, None] * f, 0))
+        return np.array(out) * rho / np.pi
+    want = strip(48)
+    np.testing.assert_allclose(strip(32), want, rtol=1e-5)
     z = (dif[on] - want) / err[on]
-    assert np.abs(z).max() < 4.5 and np.all(err[on] < 0.04 * want), (z, err[on] / want)   # ~2.9% at 1024 spp
+    bound = {"diffuse": 0.04, "glossy": 0.1}[ceiling]      # measured ~2.9 % and ~9 % at 1024 spp
+    assert np.abs(z).max() < 4.5 and np.all(err[on] < bound * want), (z, err[on] / want)
     assert np.all(dif[~on] > 0)
+
+
+def test_silhouette_pixels_average_over_their_true_coverage():
+    """The diffuse plates with a ceiling that ends inside two columns of pixels, on lines that the
+    8 x 8 coverage rays place wrongly: column 3 shows the ceiling over its right 0.56 (the rays
+    say 4/8), column 11 over its left 0.56 (the rays say 5/8). Each pixel must estimate the mean
+    of the ceiling's radiance over the part it covers (reference.py, "What is estimated"), by
+    Gauss-Legendre over that part. Normalising by the rays' coverage was 0.56 / 0.5 = 1.12 and
+    0.56 / 0.625 = 0.90 times that at any spp (review, helper 38)."""
+    cam = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [16, 16]}
+    d = _plates(ROOM_HALF, {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}},
+                LIGHT_1, I_1, cam)
+    th = np.tan(np.radians(35.0))
+    x_at = lambda col: -0.95 * (col / 16 * 2 - 1) * th   # image column -> world x on the ceiling (right = -x)
+    xa, xb = x_at(11.56), x_at(3.44)
+    d["objects"][1] = _quad([xa, 1, -ROOM_HALF], [xb - xa, 0, 0], [0, 0, 2 * ROOM_HALF], "ceiling")
+    r, gb, x, _, _ = _setup(d)
+    assert np.allclose(r.scene.camera.right, [-1, 0, 0]) and np.allclose(r.scene.camera.forward, [0, 1, 0])
+    assert np.all(gb.material[:, 3:12] == 1) and np.all(gb.material[:, :3] == -1) and np.all(gb.material[:, 12:] == -1)
+    dif, glo, err = _render(r, gb, 1024, seed=11)
+    assert np.all(glo == 0) and np.all(dif.reshape(16, 16, 3)[:, :3] == 0)
+    fn = lambda p, v: _diffuse_expected(p, 96)
+    spans = {3: (0.44, 1.0), 11: (0.0, 0.56), 7: (0.0, 1.0)}    # column 7: wholly on the ceiling
+    col = np.arange(256) % 16
+    for c, span in spans.items():
+        want = _footprint_mean(r, fn, 3, 1.0, 8.0, span)[col == c]
+        np.testing.assert_allclose(_footprint_mean(r, fn, 2, 1.0, 8.0, span)[col == c], want, rtol=1e-5)
+        got, e = dif[col == c], err[col == c]
+        # 16 pixels, each ~4 % standard error here: their mean ratio has ~1 %; the old bias was 10-12 %.
+        ratio = got[:, 0].sum() / want[:, 0].sum()
+        assert abs(ratio - 1) < 0.03, (c, ratio)
+        z = (got[:, 0] - want[:, 0]) / e[:, 0]
+        assert 0.6 < np.sqrt(np.mean(z ** 2)) < 1.5 and np.abs(z).max() < 4, (c, z)   # honest errors there too
 
 
 @pytest.mark.parametrize("smith", ["correlated", "separable"])
@@ -463,10 +516,14 @@ def test_animated_frame_and_few_samples(cornell):
     # One sample: no variance estimate; the placeholder is the sample's own magnitude.
     c1 = one["indirect_diffuse"].astype(np.float64) + one["indirect_glossy"]
     np.testing.assert_allclose(one["indirect_stderr"], c1, rtol=1e-6, atol=1e-8)
-    # Two samples (the first is the one above: samples do not depend on spp): the standard error
-    # of their mean is sqrt(((c1 - m)^2 + (c2 - m)^2) / (2 * 1)) = |c1 - c2| / 2 = |c1 - m|.
+    # Two samples (the first is the one above: samples do not depend on spp): in a pixel wholly
+    # on one face of its centre's surface, both camera vertices lie on it, and the standard
+    # error of the mean of the two is
+    # sqrt(((c1 - m)^2 + (c2 - m)^2) / (2 * 1)) = |c1 - c2| / 2 = |c1 - m|.
     m = two["indirect_diffuse"].astype(np.float64) + two["indirect_glossy"]
-    np.testing.assert_allclose(two["indirect_stderr"], np.abs(c1 - m), rtol=1e-5, atol=1e-7)
+    inner = whole_pixels(scene, r.tracer, k=16)
+    assert inner.sum() > 0.5 * inner.size
+    np.testing.assert_allclose(two["indirect_stderr"][inner], np.abs(c1 - m)[inner], rtol=1e-5, atol=1e-7)
     assert np.any(two["indirect_stderr"] > 0)
 
 
@@ -653,3 +710,156 @@ def test_renderer_options_choose_the_strategy(strategy, paths):
     for k in ("indirect_diffuse", "indirect_glossy", "indirect_stderr"):
         np.testing.assert_array_equal(f.aovs[k], want[k], err_msg=k)
     assert not np.array_equal(want["indirect_diffuse"], other["indirect_diffuse"])
+
+
+# --------------------------------------------------------------------------- 7. lights, normals and streams the shipped scenes' tests missed
+# A mutation audit of reference.py (helper 38) found each of these broken without a failing test:
+# every earlier test scene had one light, flat shading, a spot with beam = cutoff, ...
+CAM_UP = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [12, 12]}
+DIFFUSE_PLATES = {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}}
+
+
+def _lit_by_floor(x, Y, W, e_floor):
+    """One-bounce radiance (P, 3) at ceiling points x (y = 1) from the diffuse floor (y = 0,
+    RHO_FLOOR) at nodes Y with weights W and irradiance e_floor (n, 3): sum W rho_c/pi rho_f/pi
+    E cos_x cos_y / r^2, cos_x cos_y = (1 / r)^2 between the plates."""
+    out = np.empty((len(x), 3))
+    for i, xi in enumerate(x):
+        d2 = np.sum((xi - Y) ** 2, 1)
+        out[i] = np.sum((W / (d2 * d2))[:, None] * e_floor, 0)
+    return out * RHO_CEIL / np.pi * RHO_FLOOR / np.pi
+
+
+def _point_irradiance(Y, pos, inten, n=None, spot=None):
+    """I S(theta) (n . l) / r^2 at floor points Y (shading normals n, default +y) from a point or
+    spot light (spot = (unit direction, cutoff, beam); S: the falloff of oracles.spot_falloff)."""
+    from oracles import spot_falloff
+    dl = np.asarray(pos, float) - Y
+    r = np.linalg.norm(dl, axis=1)
+    n = np.tile([0.0, 1.0, 0.0], (len(Y), 1)) if n is None else n
+    e = inten * np.clip(np.sum(n * dl, 1), 0, None) / r ** 3
+    if spot is not None:
+        e = e * spot_falloff(-dl @ spot[0] / r, spot[1], spot[2])
+    return np.outer(e, np.ones(3))
+
+
+def _check_image(dif, want, tol, z_max=4.5):
+    """The image mean within tol of the oracle's, and honest per-pixel standard errors."""
+    got, err = dif
+    ratio = got[:, 0].sum() / want[:, 0].sum()
+    z = (got[:, 0] - want[:, 0]) / err[:, 0]
+    assert abs(ratio - 1) < tol, ratio
+    assert 0.7 < np.sqrt(np.mean(z ** 2)) < 1.35 and np.abs(z).max() < z_max, (ratio, z)
+
+
+def test_two_unequal_lights_and_a_spot_ramp():
+    """A weak point light and a strong spot whose falloff ramps from beam 20 to cutoff 55 degrees
+    over the floor light the plates: the ceiling's one-bounce light is the sum of both lights'
+    (quadrature). Catches the light-selection probability P_k dropped from a pdf (exact with one
+    light) and the spot's falloff taken without its ramp (beam = cutoff everywhere before)."""
+    spot_pos, spot_at, spot_i, cut, beam = np.array([-0.6, 0.7, 0.5]), np.array([-1.0, 0.0, 0.1]), 8.0, 55.0, 20.0
+    d = _plates(ROOM_HALF, DIFFUSE_PLATES, LIGHT_1, 0.5, CAM_UP)
+    d["lights"].append({"type": "spot", "position": spot_pos.tolist(), "look_at": spot_at.tolist(),
+                        "intensity": [spot_i] * 3, "cutoff_deg": cut, "beam_deg": beam})
+    r, gb, x, _, _ = _setup(d)
+    assert np.all(gb.material == 1)
+    axis = (spot_at - spot_pos) / np.linalg.norm(spot_at - spot_pos)
+
+    def want(panels):
+        Y, W = _plate_nodes(ROOM_HALF, 0.0, panels)
+        e = _point_irradiance(Y, LIGHT_1, 0.5) + _point_irradiance(Y, spot_pos, spot_i, spot=(axis, cut, beam))
+        return _footprint_mean(r, lambda p, v: _lit_by_floor(p, Y, W, e), 2, 1.0, ROOM_HALF)
+    w = want(48)
+    np.testing.assert_allclose(want(32), w, rtol=2e-3)    # the falloff's kinks: quadrature to ~1e-3
+    dif, glo, err = _render(r, gb, 512, seed=21)
+    assert np.all(glo == 0)
+    _check_image((dif, err), w, 0.02)
+
+
+def test_directional_light_beside_the_ceilings_shadow():
+    """A directional light at 37 degrees from vertical over a 2 x 2 m ceiling above a 6 x 6 m
+    floor: the floor is lit (E cos) outside the ceiling's shadow (the ceiling moved by 0.75 m),
+    and the ceiling's one-bounce light comes from that part (quadrature on panels meeting at the
+    shadow's edges). Catches the directional light's sampling area or cos_g taken wrongly."""
+    e_dir, dirn = 3.0, np.array([0.6, -0.8, 0.0])
+    cam = dict(CAM_UP, fov_y_deg=60, resolution=[8, 8])
+    d = _plates(ROOM_HALF, DIFFUSE_PLATES, LIGHT_1, 1.0, cam)
+    d["objects"][1] = _quad([-1, 1, -1], [2, 0, 0], [0, 0, 2], "ceiling")
+    d["lights"] = [{"type": "directional", "direction": dirn.tolist(), "irradiance": [e_dir] * 3}]
+    r, gb, x, _, _ = _setup(d)
+    assert np.all(gb.material == 1)
+
+    def want(order):
+        g, gw = np.polynomial.legendre.leggauss(order)
+        edges = (-ROOM_HALF, -0.25, 1.75, ROOM_HALF), (-ROOM_HALF, -1.0, 1.0, ROOM_HALF)
+        pts, wts = [], []
+        for i in range(3):
+            for k in range(3):
+                if (i, k) == (1, 1):
+                    continue                                 # the shadow: [-0.25, 1.75] x [-1, 1]
+                (a, b), (c, e) = edges[0][i:i + 2], edges[1][k:k + 2]
+                X, Z = np.meshgrid(0.5 * (a + b) + 0.5 * (b - a) * g, 0.5 * (c + e) + 0.5 * (e - c) * g)
+                pts.append(np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1))
+                wts.append(np.outer(0.5 * (e - c) * gw, 0.5 * (b - a) * gw).ravel())
+        Y, W = np.concatenate(pts), np.concatenate(wts)
+        ef = np.full((len(Y), 3), e_dir * 0.8)          # E (n . -direction)
+        return _footprint_mean(r, lambda p, v: _lit_by_floor(p, Y, W, ef), 2, 1.0, 1.0)
+    w = want(48)
+    np.testing.assert_allclose(want(32), w, rtol=1e-6)
+    dif, glo, err = _render(r, gb, 256, seed=22)
+    _check_image((dif, err), w, 0.02)
+
+
+def test_shading_normals_at_the_second_vertex(tmp_path):
+    """The floor is an OBJ whose vertex normals all lean 15 degrees toward +x, toward a point
+    light beside the ceiling's view, so the floor's shading normal n = (sin 15, cos 15, 0) is not
+    its geometric one: its direct light, and so the ceiling's one-bounce light, takes n's cosine
+    (quadrature). No earlier test scene had a shading normal at y; with the geometric cosine
+    there this reads 13 % low."""
+    s, c = np.sin(np.radians(15.0)), np.cos(np.radians(15.0))
+    light = np.array([1.2, 0.8, -0.1])
+    obj = tmp_path / "floor.obj"
+    obj.write_text(f"v -3 0 -3\nv 3 0 -3\nv 3 0 3\nv -3 0 3\nvn {s} {c} 0\nf 1//1 4//1 3//1\nf 1//1 3//1 2//1\n")
+    d = _plates(ROOM_HALF, DIFFUSE_PLATES, light, I_1, CAM_UP)
+    d["objects"][0] = {"type": "mesh", "path": str(obj), "material": "floor"}
+    r, gb, x, _, _ = _setup(d)
+    assert np.all(gb.material == 1)
+    Y, W = _plate_nodes(ROOM_HALF, 0.0, 32)
+    n = np.tile([s, c, 0.0], (len(Y), 1))
+    # Every floor point faces every ceiling point seen (n . (x - Y) > 0 for x_x > Y_x - 3.73,
+    # and x_x > -0.67), so the floor's radiance toward x is rho/pi E_n without a cut-off.
+    x_seen, _, _ = _pixel_nodes(r, 2, 1.0, ROOM_HALF)
+    assert np.all(x_seen[..., 0] > ROOM_HALF - c / s)
+    w = _footprint_mean(r, lambda p, v: _lit_by_floor(p, Y, W, _point_irradiance(Y, light, I_1, n=n)), 2, 1.0, ROOM_HALF)
+    flat = _footprint_mean(r, lambda p, v: _lit_by_floor(p, Y, W, _point_irradiance(Y, light, I_1)), 2, 1.0, ROOM_HALF)
+    assert w.sum() / flat.sum() > 1.12                   # the shading normals matter here (1.15)
+    dif, glo, err = _render(r, gb, 512, seed=23)
+    _check_image((dif, err), w, 0.02)
+
+
+def test_strategies_draw_from_their_own_streams(monkeypatch, cornell):
+    """The camera, lit-point and light-path uniforms come from three independent streams
+    (reference.py, "Random numbers"): no number drawn by one is drawn by another. With one
+    SeedSequence for all three, strategy A reused the camera stream's numbers."""
+    r, gb = cornell
+    drawn = []
+    real = np.random.default_rng
+
+    def recording(seed):
+        g = real(seed)
+        out = []
+        drawn.append(out)
+
+        class Rec:
+            def random(self, shape):
+                a = g.random(shape)
+                out.append(a.ravel())
+                return a
+        return Rec()
+    monkeypatch.setattr(reference.np.random, "default_rng", recording)
+    reference.render_reference(r, r.scene, gb, 3, seed=4, frame=1)
+    assert len(drawn) == 3 and all(drawn)
+    u = [np.concatenate(o) for o in drawn]
+    for i in range(3):
+        for k in range(i):
+            assert len(np.intersect1d(u[i], u[k])) == 0, (i, k)

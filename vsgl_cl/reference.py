@@ -9,7 +9,8 @@ combined by multiple importance sampling.
 
 Camera vertex. Each sample of pixel j traces a camera ray through a uniform point of the pixel
   (the pinhole of raycast.camera_rays); its hit x is kept where it lies on the centre's surface
-  S_j (_Pixels.same_surface) with weight 1 / c_j, else the sample is 0. C and A start from it.
+  S_j (_Pixels.same_surface), else the sample is 0 ("What is estimated" says how the pixel's sum
+  is normalised). C and A start from it.
 C, camera (the former estimator, alone before). From x draw wi by a one-sample mixture of
   cosine-weighted hemisphere sampling (probability p = lum(rho_d) / (lum(rho_d) + lum(k_s)),
   lum = mean of RGB) and GGX visible-normal sampling of the half vector h around n for v (Dupuy &
@@ -27,22 +28,22 @@ L, light tracing (BDPT with t = 1). Light paths as in A reach y; where y's specu
   x' (LIGHT_PATHS_PER_PIXEL paths per sample and valid pixel). Only these lobes: the diffuse lobe
   of y and rougher lobes are left to C and A.
 
-MIS. Pixel j's value is an integral over paths (x, y), x on S_j: I_j = int int W_j(x) F(x, y)
-dA_y dA_x, F the path's integrand per m^2 of y at a given x (L(x -> v) = int F dA_y), W_j(x) =
-w(x) / c_j and w(x) = cos_x,cam / (A_pix r_cam^2 cos_axis^3) the density per m^2 at x of hits of
-camera rays through a uniform point of the pixel (_Camera.density; A_pix: the pixel's area on
-the image plane at distance 1; over S_j it integrates to c_j, the fraction of the pixel whose
-rays hit S_j, measured with COVERAGE_SUBPIXELS^2 sub-pixel rays). The three strategies' densities
+MIS. The strategies estimate an integral over paths (x, y), x on S_j: J_j = int int w(x) F(x, y)
+dA_y dA_x, F the path's integrand per m^2 of y at a given x (L(x -> v) = int F dA_y) and
+w(x) = cos_x,cam / (A_pix r_cam^2 cos_axis^3) the density per m^2 at x of hits of camera rays
+through a uniform point of the pixel (_Camera.density; A_pix: the pixel's area on the image
+plane at distance 1; over S_j it integrates to c_j, the fraction of the pixel whose rays hit
+S_j), so J_j = c_j I_j ("What is estimated"). The three strategies' densities
 of (x, y) per m^2 of both are w(x) p_C, w(x) p_A and M p_A pdf_vndf(y; light -> x) cos_x / r^2,
 with p_C = pdf_mix(wi) cos_y / r^2 and p_A = P_k pdf_k cos_l / r_l^2 (directional: P_k cos_l /
 area) the densities of y per m^2 given x (light paths reach y as A does) and M the light paths
 per sample. Dividing by w(x), with p_L = M p_A pdf_vndf (cos_x / r^2) / w(x), the balance
 heuristic gives every C sample, A sample and L splat of a lobe of y the same contribution
-W_j F / (w (p_C + p_A + p_L)) = F / (c_j (p_C + p_A + p_L)): for C it is (1 / c_j) F / p_C times
-p_C / (p_C + p_A [+ p_L]), for A (1 / c_j) F / (p_A + p_C [+ p_L]), for L W_j F / (M p_A pdf_vndf
+w F / (w (p_C + p_A + p_L)) = F / (p_C + p_A + p_L): for C it is F / p_C times
+p_C / (p_C + p_A [+ p_L]), for A F / (p_A + p_C [+ p_L]), for L w F / (M p_A pdf_vndf
 cos_x / r^2) times p_L / (p_C + p_A + p_L). w(x) is evaluated at the path's own x (C and A: the
 jittered camera hit; L: the light path's hit), so every path's weights sum to 1 and the sum is
-unbiased for I_j. p_L enters only for the light-traced specular lobes,
+unbiased for J_j. p_L enters only for the light-traced specular lobes,
 and only in pixels with c_j > 0 (the only ones that take splats); other lobes are shared by C
 and A. One sample of the estimator per pixel is one camera vertex with one C and one A sample,
 and the splats of M light paths: samples are independent and identically distributed, so the
@@ -56,12 +57,18 @@ error understates the error there (review, a roughness-0.02 mirror pixel at 2048
 What is estimated. I_j, the average of L(x -> v) over S_j, the part of pixel j's footprint that
 lies on its centre's surface (same material, shading normals within 30 degrees, within one pixel
 footprint of the centre's tangent plane, SAME_SURFACE_COS): (1 / (c_j A_pix)) int over the
-pixel's image-plane points s with x(s) on S_j of L(x(s) -> v(s)) ds, the anti-aliased value of
-that surface, never light from another surface in the pixel (c_j = 1 exactly where the pixel is
-wholly on one surface; at silhouettes the normalisation is the measured c_j). All three
-strategies estimate it. Pixels with c_j = 0 (a surface under the centre narrower than the
-coverage rays' spacing, 1/8 pixel) keep the centre's hit as x with weight 1 and take no splats:
-their value is the centre's. Why not the point value at the centre: L cannot estimate it (a
+pixel's image-plane points s with x(s) on S_j of L(x(s) -> v(s)) ds = J_j / c_j, the
+anti-aliased value of that surface, never light from another surface in the pixel. The estimate
+is the ratio of the pixel's sum of contributions (unbiased for N J_j over N samples) to its
+number of camera vertices on S_j (unbiased for N c_j): consistent, with a bias of order 1 / N
+where c_j < 1 and none where the pixel lies wholly on S_j (c_j = 1). Dividing by c_j measured on
+a fixed COVERAGE_SUBPIXELS^2 grid of sub-pixel rays instead, as before, was biased by (true /
+grid c_j) at silhouettes, at every N: 0.91-1.12 at a ceiling's edges (review; 6-20 % of the
+shipped scenes' silhouette pixels changed by a median 1-6 % at 32x32 rays). The grid decides
+only which pixels have c_j = 0 (a surface under the centre narrower than its spacing, 1/8
+pixel): they keep the centre's hit as x (on S_j by definition) and take no splats, so their
+value is the centre's; and it normalises a pixel none of whose N vertices landed on S_j (then
+only splats can be in its sum). Why not the point value at the centre: L cannot estimate it (a
 splat lands at a random x of the pixel) and the camera side finds a path through a lobe of width
 alpha only with probability ~(alpha d)^2 / area per sample (1e-5 to 1e-7 on the shipped mirror
 scenes), so where L's weight is large (caustics and reflections of lit surfaces in near-mirrors)
@@ -117,10 +124,11 @@ to float32 rounding wherever both are accurate (tests/test_reference.py checks i
 0.3). Everything else (f at y, f at the A and L vertices, every pdf and sampling formula) is
 float64 numpy with the same GGX (D from |n x h|^2 + a^2 (n.h)^2, finite down to alpha = 2^-31).
 
-Noise. Per pixel, the mean and M2 of (diffuse + glossy) are merged batch by batch with Chan et
-al.'s parallel formula in float64, giving the standard error of the mean
-sqrt(M2 / (N (N - 1))). With spp = 1 no variance can be estimated; indirect_stderr is then the
-magnitude of the single sample (100 %), a placeholder that marks the image as unconverged.
+Noise. Per pixel, the standard error of the ratio estimate by the delta method (_RatioStats:
+means, M2 and co-moment of (diffuse + glossy) and of the on-S_j indicator, merged batch by batch
+with Chan et al.'s parallel formula in float64); where c_j = 1 it is the standard error of the
+mean sqrt(M2 / (N (N - 1))). With spp = 1 no variance can be estimated; indirect_stderr is then
+the magnitude of the estimate (100 %), a placeholder that marks the image as unconverged.
 
 Random numbers: three numpy Generators, SeedSequence(seed, spawn_key=(frame, k)) for k = 0, 1, 2
 (numpy's keys for independent streams: every (seed, frame) pair draws its own numbers; seeding
@@ -217,7 +225,7 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
 
     out_d = np.zeros((h * w, 3))
     out_s = np.zeros((h * w, 3))
-    stats = _Welford(npx)
+    stats = _RatioStats(npx)
     bar = tqdm(total=spp, disable=not progress, desc="reference", unit="spp", leave=False)
     try:
         if npx:
@@ -237,6 +245,7 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
             b = batch or max(1, min(spp, RAYS_PER_BATCH // ((3 if ctx.use_a else 2) * npx + m_paths)))
             sum_d = np.zeros((npx, 3))
             sum_s = np.zeros((npx, 3))
+            sum_on = np.zeros(npx)   # camera vertices on the centre's surface (module docstring, "What is estimated")
             done = 0
             while done < spp:
                 k = min(b, spp - done)
@@ -254,18 +263,23 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
                         cd[:, c] += np.bincount(tgt, sd[:, c], minlength=k * npx)
                         cs[:, c] += np.bincount(tgt, ss[:, c], minlength=k * npx)
                 cd, cs = cd.reshape(k, npx, 3), cs.reshape(k, npx, 3)
+                on = sm.on.reshape(k, npx)
                 sum_d += cd.sum(axis=0)
                 sum_s += cs.sum(axis=0)
-                stats.add(cd + cs)
+                sum_on += on.sum(axis=0)
+                stats.add(cd + cs, on)
                 done += k
                 bar.update(k)
-            out_d[pix] = sum_d / spp
-            out_s[pix] = sum_s / spp
+            # The ratio estimate; where no camera vertex landed on S_j (few spp, small c_j), the
+            # coverage rays' c_j instead.
+            den = np.where(sum_on > 0, sum_on, spp * px.coverage)[:, None]
+            out_d[pix] = sum_d / den
+            out_s[pix] = sum_s / den
     finally:
         bar.close()
     err = np.zeros((h * w, 3))
     if npx:
-        err[pix] = stats.stderr()
+        err[pix] = stats.stderr(px.coverage) if spp > 1 else np.abs(out_d[pix] + out_s[pix])
     f = lambda a: np.ascontiguousarray(a.reshape(h, w, 3), np.float32)
     return {"indirect_diffuse": f(out_d), "indirect_glossy": f(out_s), "indirect_stderr": f(err)}
 
@@ -590,11 +604,11 @@ class _Pixels:
 
 class _Samples:
     """The camera vertices x of one batch, one per sample of each valid pixel j, in (sample,
-    pixel) order: the hit of the camera ray through a uniform point of pixel j, kept (weight
-    1 / c_j) where it lies on the centre's surface, else a zero sample (weight 0); pixels with
-    c_j = 0 keep the centre's hit with weight 1 (module docstring, "What is estimated").
+    pixel) order: the hit of the camera ray through a uniform point of pixel j, kept (on = True)
+    where it lies on the centre's surface, else a zero sample; pixels with c_j = 0 keep the
+    centre's hit (module docstring, "What is estimated").
     Attributes as _Pixels' (one row per sample), plus w_cam = the camera density w(x) per m^2
-    (0 where no splat can land: c_j = 0) and live = the samples with weight > 0."""
+    (0 where no splat can land: c_j = 0) and live = the samples with on = True."""
 
     def __init__(self, px: _Pixels, cam: _Camera, tracer, u):
         npx = len(px.pix)
@@ -611,11 +625,11 @@ class _Samples:
         s, d = jit[on], d[on]
         self.x, self.n, self.ng, self.v = px.x[j], px.n[j], px.ng[j], px.v[j]
         self.x[s], self.n[s], self.ng[s], self.v[s] = pos[on], ns[on], ng[on], -d
-        self.wt = np.where(cov > 0, 0.0, 1.0)
-        self.wt[s] = 1.0 / cov[s]
+        self.on = cov <= 0
+        self.on[s] = True
         self.w_cam = np.zeros(len(j))
         self.w_cam[s] = cam.density(_dot(ng[on], -d), np.linalg.norm(pos[on] - cam.pos, axis=1), d @ cam.fwd)
-        self.live = np.flatnonzero(self.wt > 0)
+        self.live = np.flatnonzero(self.on)
         self.t, self.b = onb(self.n)
         self.vl = np.stack([_dot(self.v, self.t), _dot(self.v, self.b), _dot(self.v, self.n)], axis=1)
         self.vl[:, 2] = np.maximum(self.vl[:, 2], 1e-300)   # > 0: checked above, and for centres
@@ -664,9 +678,9 @@ class _Context:
 def _camera_batch(sm: _Samples, ctx: _Context, u: np.ndarray):
     """Strategy C: contributions (k * npx, 3) to the diffuse and glossy AOVs of the batch's
     samples sm (u: three uniforms each), each lobe at y weighted by the balance heuristic over
-    the strategies in use, times the sample's weight 1 / c_j."""
-    cd = np.zeros((len(sm.wt), 3))
-    cs = np.zeros((len(sm.wt), 3))
+    the strategies in use (live samples only)."""
+    cd = np.zeros((len(sm.on), 3))
+    cs = np.zeros((len(sm.on), 3))
     idx = sm.live
     u = u[idx]
     vl, a2, p = sm.vl[idx], sm.a2[idx], sm.p[idx]
@@ -692,7 +706,7 @@ def _camera_batch(sm: _Samples, ctx: _Context, u: np.ndarray):
     pdf = mixture_pdf(iz, inv_d, oz, a2, p)
     # Bounce ray, from x offset toward wi's side (accepted: wi . ng > 0).
     o = sm.x[ia] + sm.ng[ia] * ctx.tracer.epsilon
-    L = _radiance_at_y(sm, ctx, ia, o, wi, pdf) * sm.wt[ia][:, None]
+    L = _radiance_at_y(sm, ctx, ia, o, wi, pdf)
     fd, fs = ctx.brdf(n[a], wi, sm.v[ia], sm.mat[ia])
     scale = (iz / np.maximum(pdf, _TINY))[:, None]
     wd = fd * scale
@@ -754,10 +768,10 @@ def _lit_point_batch(sm: _Samples, ctx: _Context, u: np.ndarray):
     """Strategy A: per sample, a point y drawn from a light's emission (the light path's first
     hit; u: three uniforms per sample), connected to the sample's camera vertex x with a shadow
     ray. -> contributions (k * npx, 3) to the diffuse and glossy AOVs, each lobe of y weighted by
-    the balance heuristic, times the sample's weight 1 / c_j."""
+    the balance heuristic (live samples only)."""
     mats, lights, tracer, eps = ctx.mats, ctx.lights, ctx.tracer, ctx.tracer.epsilon
-    cd = np.zeros((len(sm.wt), 3))
-    cs = np.zeros((len(sm.wt), 3))
+    cd = np.zeros((len(sm.on), 3))
+    cs = np.zeros((len(sm.on), 3))
     smp = sm.live
     kl, o, d, e, pdf_e = lights.sample(u[smp])
     xs = smp
@@ -808,9 +822,8 @@ def _lit_point_batch(sm: _Samples, ctx: _Context, u: np.ndarray):
     a2x = sm.a2[xs]
     inv_dx = inv_ggx_d_world(sm.n[xs], _unit(wi + sm.v[xs]), a2x)
     vz = sm.vl[xs, 2]
-    wt = sm.wt[xs][:, None]
-    fxs = sm.ks[xs] * (specular_over_d(iz, vz, a2x, sm.sep[xs]) / inv_dx)[:, None] * wt
-    fxd = sm.kd[xs] / np.pi * wt
+    fxs = sm.ks[xs] * (specular_over_d(iz, vz, a2x, sm.sep[xs]) / inv_dx)[:, None]
+    fxd = sm.kd[xs] / np.pi
     a2y = mats.a2[my]
     inv_dy = inv_ggx_d_world(ns, _unit(wl + wo), a2y)
     fys = mats.ks[my] * (specular_over_d(il, oz, a2y, mats.sep[my]) / inv_dy)[:, None]
@@ -916,33 +929,45 @@ def _light_batch(px: _Pixels, ctx: _Context, cam: _Camera, u: np.ndarray):
         den += mixture_pdf(iz, inv_dx, oz, a2x, mats.p[mx]) * cos_y / r2
         if ctx.use_a:
             den += pe
-    base = fy * (iz * cos_y / r2 / np.maximum(den, _TINY) / px.coverage[j])[:, None]
+    base = fy * (iz * cos_y / r2 / np.maximum(den, _TINY))[:, None]
     tgt = (path // m_paths) * npx + j
     return tgt, base * fdx, base * fsx
 
 
-class _Welford:
-    """Per-pixel mean and M2 of the sample values, merged batch by batch (Chan et al. 1979)."""
+class _RatioStats:
+    """Per pixel, the standard error of the ratio estimate sum(y) / sum(x) (y: a sample's value
+    (3,), x: 1 if its camera vertex lies on the centre's surface, else 0) by the delta method:
+    var(R) ~ sum((y - R x)^2) / (N (N - 1) mean(x)^2), with sum((y - R x)^2) = M2_y - 2 R C_xy +
+    R^2 M2_x (y - R x has mean 0). Means, M2 and the co-moment C_xy are merged batch by batch
+    (Chan et al. 1979), in float64."""
 
     def __init__(self, n):
         self.count = 0
-        self.mean = np.zeros((n, 3))
-        self.m2 = np.zeros((n, 3))
-        self.first = np.zeros((n, 3))   # |sample| when there is only one (spp = 1)
+        self.my, self.m2y, self.cxy = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        self.mx, self.m2x = np.zeros((n, 1)), np.zeros((n, 1))
 
-    def add(self, c):   # c: (k, n, 3)
-        k = len(c)
-        mb = c.mean(axis=0)
-        m2b = np.sum((c - mb) ** 2, axis=0)
-        if self.count == 0:
-            self.first = np.abs(mb)
+    def add(self, y, x):   # y: (k, n, 3), x: (k, n)
+        k = len(y)
+        x = x[..., None].astype(np.float64)
+        my, mx = y.mean(axis=0), x.mean(axis=0)
+        dy, dx = y - my, x - mx
         tot = self.count + k
-        delta = mb - self.mean
-        self.mean = self.mean + delta * (k / tot)
-        self.m2 = self.m2 + m2b + delta * delta * (self.count * k / tot)
+        f = self.count * k / tot
+        ey, ex = my - self.my, mx - self.mx
+        self.m2y += np.sum(dy * dy, axis=0) + ey * ey * f
+        self.m2x += np.sum(dx * dx, axis=0) + ex * ex * f
+        self.cxy += np.sum(dy * dx, axis=0) + ey * ex * f
+        self.my += ey * (k / tot)
+        self.mx += ex * (k / tot)
         self.count = tot
 
-    def stderr(self):
-        if self.count < 2:
-            return self.first
-        return np.sqrt(np.maximum(self.m2, 0.0) / (self.count * (self.count - 1.0)))
+    def stderr(self, coverage):
+        """(n, 3), for count >= 2; pixels with mean(x) = 0 as their value is normalised: by the
+        coverage rays' c_j (n,)."""
+        n = self.count
+        has = self.mx > 0
+        mx = np.where(has, self.mx, 1.0)
+        r = self.my / mx
+        m2z = np.where(has, self.m2y - 2.0 * r * self.cxy + r * r * self.m2x, self.m2y)
+        c = np.where(has, mx, np.maximum(coverage, _TINY)[:, None])
+        return np.sqrt(np.maximum(m2z, 0.0) / (n * (n - 1.0))) / c
