@@ -62,12 +62,12 @@ def _ceiling_radiance(Y, rho, light, intensity):
     return np.asarray(rho) / np.pi * (intensity * np.clip(-dl[:, 1], 0, None) / rl ** 3)[:, None]
 
 
-def _pixel_nodes(r, order, plane_y, half, span=(0.0, 1.0)):
+def _pixel_nodes(r, order, plane_y, half, span=(0.0, 1.0), axis=1):
     """Tensor Gauss-Legendre sub-pixel positions (order^2 per pixel) mapped through the camera
     model of raycast.camera_rays onto the plane y = plane_y: -> (points (P, K, 3), unit
     directions to the camera (P, K, 3), weights (K,) summing to 1 over the pixel's image-plane
     square, or over its columns span[0]..span[1] (pixel units) of it). Asserts every point lies on
-    the plate [-half, half]^2 (the centre's surface)."""
+    the plate [-half, half]^2 (the centre's surface). axis 2: the plane z = plane_y instead."""
     cam = r.scene.camera
     th = np.tan(np.radians(cam.fov_y_deg) / 2)
     tw = th * cam.width / cam.height
@@ -78,17 +78,17 @@ def _pixel_nodes(r, order, plane_y, half, span=(0.0, 1.0)):
     cy = (1 - (row[:, None] + sy.ravel()) / cam.height * 2) * th
     d = cam.forward + cx[..., None] * cam.right + cy[..., None] * cam.up
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    t = (plane_y - cam.position[1]) / d[..., 1]
+    t = (plane_y - cam.position[axis]) / d[..., axis]
     x = cam.position + t[..., None] * d
-    assert np.all(t > 0) and np.all(np.abs(x[..., [0, 2]]) < half)
+    assert np.all(t > 0) and np.all(np.abs(x[..., [k for k in range(3) if k != axis]]) < half)
     return x, -d, np.outer(0.5 * gw, 0.5 * gw).ravel()
 
 
-def _footprint_mean(r, fn, order, plane_y, half, span=(0.0, 1.0)):
+def _footprint_mean(r, fn, order, plane_y, half, span=(0.0, 1.0), axis=1):
     """Per pixel (P, 3): the footprint average of fn(points (m, 3), unit views (m, 3)) -> (m, 3)
     over the camera's hits on the plate at y = plane_y (Gauss-Legendre, order^2 nodes a pixel,
     over the pixel's columns `span` as _pixel_nodes)."""
-    x, v, w = _pixel_nodes(r, order, plane_y, half, span)
+    x, v, w = _pixel_nodes(r, order, plane_y, half, span, axis)
     val = fn(x.reshape(-1, 3), v.reshape(-1, 3)).reshape(*x.shape[:2], 3)
     return np.einsum("pkc,k->pc", val, w)
 
@@ -835,6 +835,51 @@ def test_shading_normals_at_the_second_vertex(tmp_path):
     assert w.sum() / flat.sum() > 1.12                   # the shading normals matter here (1.15)
     dif, glo, err = _render(r, gb, 512, seed=23)
     _check_image((dif, err), w, 0.02)
+
+
+def test_glossy_floor_lights_a_wall_at_grazing_angles():
+    """A glossy floor (k_d = 0, alpha 0.25: a light-traced lobe) reflects a point light close to
+    a diffuse wall onto that wall, so the wall's points x receive it at grazing angles (cos_x
+    ~0.05-0.2 at the mirror points), where the lit-point strategy's balance weight depends on the
+    light-tracing density's cos_x (quadrature over the floor; no other test caught it missing)."""
+    ks, rough, rho, inten, light = 0.8, 0.5, 0.7, 2.0, np.array([0.1, 1.5, 0.15])
+    d = {"format": 1,
+         "camera": {"position": [0, 1.0, 3.0], "look_at": [0, 1.0, 0], "fov_y_deg": 30, "resolution": [8, 8]},
+         "materials": {"floor": {"diffuse": [0, 0, 0], "specular": [ks] * 3, "roughness": rough},
+                       "wall": {"diffuse": [rho] * 3}},
+         "lights": [{"type": "point", "position": light.tolist(), "intensity": [inten] * 3}],
+         "objects": [_quad([-2, 0, 0], [0, 0, 2], [4, 0, 0], "floor"), _quad([-2, 0, 0], [4, 0, 0], [0, 2, 0], "wall")]}
+    r, gb, x, _, _ = _setup(d)
+    assert np.all(gb.material == 1)
+
+    def want(panels):
+        g, gw = np.polynomial.legendre.leggauss(4)
+        ex, ez = np.linspace(-2, 2, 2 * panels + 1), np.linspace(0, 2, panels + 1)
+        ux = (0.5 * (ex[:-1, None] + ex[1:, None]) + 0.5 * np.diff(ex)[:, None] * g).ravel()
+        uz = (0.5 * (ez[:-1, None] + ez[1:, None]) + 0.5 * np.diff(ez)[:, None] * g).ravel()
+        wx, wz = np.repeat(0.5 * np.diff(ex), 4) * np.tile(gw, 2 * panels), np.repeat(0.5 * np.diff(ez), 4) * np.tile(gw, panels)
+        X, Z = np.meshgrid(ux, uz)
+        Y = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
+        W = np.outer(wz, wx).ravel()
+        dl = light - Y
+        rl = np.linalg.norm(dl, axis=1)
+        up = np.tile([0.0, 1.0, 0.0], (len(Y), 1))
+
+        def at(p, v):
+            out = np.empty((len(p), 3))
+            for i, xi in enumerate(p):
+                dx = xi - Y
+                r2 = np.sum(dx * dx, 1)
+                wo = dx / np.sqrt(r2)[:, None]
+                f = ggx_brdf(up, dl / rl[:, None], wo, [0.0] * 3, [ks] * 3, rough)[:, 0]
+                ly = f * inten * dl[:, 1] / rl ** 3                 # floor radiance toward x
+                out[i] = np.sum(W * ly * (-dx[:, 2]) * dx[:, 1] / r2 ** 2)   # cos_x cos_y / r^2
+            return out * rho / np.pi
+        return _footprint_mean(r, at, 2, 0.0, 2.0, axis=2)
+    w = want(48)
+    np.testing.assert_allclose(want(32), w, rtol=1e-3)
+    dif, glo, err = _render(r, gb, 1024, seed=24)
+    _check_image((dif, err), w, 0.03)   # 1.2 % standard error; without that cos_x it read 5 % low
 
 
 def test_strategies_draw_from_their_own_streams(monkeypatch, cornell):

@@ -63,8 +63,10 @@ is the ratio of the pixel's sum of contributions (unbiased for N J_j over N samp
 number of camera vertices on S_j (unbiased for N c_j): consistent, with a bias of order 1 / N
 where c_j < 1 and none where the pixel lies wholly on S_j (c_j = 1). Dividing by c_j measured on
 a fixed COVERAGE_SUBPIXELS^2 grid of sub-pixel rays instead, as before, was biased by (true /
-grid c_j) at silhouettes, at every N: 0.91-1.12 at a ceiling's edges (review; 6-20 % of the
-shipped scenes' silhouette pixels changed by a median 1-6 % at 32x32 rays). The grid decides
+grid c_j) at every N, and systematically: an edge through a row or a diagonal of the grid (box
+edges under a symmetric camera) is counted on its covered side, so cornell_glossy's pixels that
+straddle an edge at 24^2 had a median 1.077x the coverage of 64x64 rays, and the image mean
+came out 1.6 % low (1024 spp; a ceiling ending inside a pixel column: 0.90x and 1.13x). The grid decides
 only which pixels have c_j = 0 (a surface under the centre narrower than its spacing, 1/8
 pixel): they keep the centre's hit as x (on S_j by definition) and take no splats, so their
 value is the centre's; and it normalises a pixel none of whose N vertices landed on S_j (then
