@@ -2,6 +2,7 @@
 its JSON path; the geometry a valid scene produces is checked against hand-computed values."""
 import json
 import math
+import os
 import re
 import warnings
 
@@ -836,3 +837,24 @@ def test_animation_error_message_for_directional(minimal_scene):
     minimal_scene["animation"] = {"frames": 2, "path": [[0, 1, 0]]}   # light defaults to 0
     with pytest.raises(SceneError, match=re.escape("animation.light: ") + ".*directional"):
         load_scene(minimal_scene)
+
+
+def test_load_scene_takes_a_shipped_scenes_name(tmp_path, monkeypatch):
+    """load_scene (so Renderer and render too) reads a shipped scene by its name, as the CLI does;
+    an unknown name lists the shipped ones; a file of that name in the folder wins, and a name
+    with a folder in it is only ever a path."""
+    from vsgl_cl.scene import shipped_scenes
+
+    monkeypatch.chdir(tmp_path)
+    path = next(p for p in shipped_scenes() if p.endswith("diffuse_only.json"))
+    want = vsgl_cl.load_scene(path)
+    for name in ("diffuse_only", "diffuse_only.json"):
+        got = vsgl_cl.load_scene(name)
+        assert got.name == want.name and np.array_equal(got.triangles, want.triangles)
+    with pytest.raises(SceneError, match=r"no shipped scene of that name \(shipped: .*cornell_glossy"):
+        vsgl_cl.load_scene("difuse_only")
+    (tmp_path / "diffuse_only").write_text("{")
+    with pytest.raises(SceneError, match="invalid JSON"):
+        vsgl_cl.load_scene("diffuse_only")
+    with pytest.raises(SceneError, match="No such file"):
+        vsgl_cl.load_scene(os.path.join("nowhere", "diffuse_only.json"))

@@ -15,7 +15,7 @@ import numpy as np
 
 from .device import describe
 from .renderer import Renderer
-from .scene import load_scene
+from .scene import load_scene, shipped_scenes   # shipped_scenes: bench's default scenes
 
 DEVICE_STAGES = ("direct", "mip_moments", "mip_reduce", "vsgl_generate", "sg_shading", "vpl_gather")
 
@@ -57,18 +57,6 @@ def environment(renderer) -> dict:
     return {"device": describe(renderer.runtime.device), "vector_width": renderer.runtime.vw,
             "date": datetime.date.today().isoformat(), "python": platform.python_version(),
             "machine": platform.machine(), "cpus": os.cpu_count()}
-
-
-def shipped_scenes() -> list[str]:
-    """Paths of the shipped scenes (the package's `vsgl_cl.scenes`: a wheel's copy, or the
-    checkout's scenes/ folder). Raises FileNotFoundError when there are none."""
-    from .device import package_dir
-
-    d = package_dir("scenes", "cornell_glossy.json")
-    found = sorted(glob.glob(os.path.join(d, "*.json"))) if d else []
-    if not found:
-        raise FileNotFoundError("no shipped scenes found (vsgl_cl.scenes); pass scene files, or reinstall vsgl-cl")
-    return found
 
 
 def effects_bench(scenes=None, resolution=None, runs=5, progress=None) -> dict:

@@ -151,24 +151,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def scene_path(arg: str) -> str:
-    """A SCENE argument: a file, or the name of a shipped scene ('cornell_glossy', with or without
-    .json) where no such file exists, so an installed package renders them from anywhere."""
-    if os.path.exists(arg) or os.sep in arg or (os.altsep and os.altsep in arg):
-        return arg
-    from .bench import shipped_scenes
-
-    try:
-        found = {os.path.splitext(os.path.basename(p))[0]: p for p in shipped_scenes()}
-    except FileNotFoundError:
-        return arg
-    stem = arg[:-5] if arg.endswith(".json") else arg
-    if stem in found:
-        return found[stem]
-    raise ValueError(f"cannot read scene file {arg!r}: no such file, and no shipped scene of that name "
-                     f"(shipped: {', '.join(found)})")
-
-
 def _check_flags(opts: dict):
     """validate_options on options from flags, before a device is opened, naming the flag."""
     for k, v in opts.items():
@@ -190,7 +172,7 @@ def _render(a) -> int:
     from .renderer import Renderer
     from .scene import load_scene
 
-    scene = load_scene(scene_path(a.scene))
+    scene = load_scene(a.scene)   # a file, or a shipped scene's name
     if a.resolution is not None:
         scene = scene.with_resolution(*a.resolution)
     out = a.output or f"{file_stem(scene.name)}.exr"
@@ -279,7 +261,7 @@ def _bench_run(a) -> int:
         from .scene import load_scene
 
         # bad input fails here, before any work: every scene, and the output stem's files
-        scenes = [load_scene(scene_path(s)) for s in a.scenes or bench.shipped_scenes()]
+        scenes = [load_scene(s) for s in a.scenes or bench.shipped_scenes()]
         out = a.out or os.path.join(_results_dir(a.quick), "effects")
         for p in (out + ".json", out + ".md"):   # missing folders are made when the results are written
             check_writable(p, "--out", create_folders=True)
@@ -292,7 +274,7 @@ def _bench_run(a) -> int:
         print(f"wrote {out}.md and {out}.json")
     elif a.bench == "accuracy":
         from .io import check_writable
-        from .scene import load_scene
+        from .scene import load_scene, scene_path
 
         path = scene_path(a.scene)
         scene = load_scene(path)   # bad input fails here, before any work

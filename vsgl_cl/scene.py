@@ -497,10 +497,43 @@ def _obj_index(tok: str, count: int) -> int:
 
 
 # --------------------------------------------------------------------------- loading
+def shipped_scenes() -> list[str]:
+    """Paths of the shipped scenes (the package's `vsgl_cl.scenes`: a wheel's copy, or the
+    checkout's scenes/ folder). Raises FileNotFoundError when there are none."""
+    import glob
+
+    from .device import package_dir
+
+    d = package_dir("scenes", "cornell_glossy.json")
+    found = sorted(glob.glob(os.path.join(d, "*.json"))) if d else []
+    if not found:
+        raise FileNotFoundError("no shipped scenes found (vsgl_cl.scenes); pass scene files, or reinstall vsgl-cl")
+    return found
+
+
+def scene_path(arg) -> str:
+    """A scene file's path, or the name of a shipped scene ('cornell_glossy', with or without
+    .json) where no such file exists and the name has no folder in it: its path, so an installed
+    package renders them from anywhere. Raises SceneError for a name that is neither."""
+    arg = os.fspath(arg)
+    if os.path.exists(arg) or os.sep in arg or (os.altsep and os.altsep in arg):
+        return arg
+    try:
+        found = {os.path.splitext(os.path.basename(p))[0]: p for p in shipped_scenes()}
+    except FileNotFoundError:
+        return arg
+    stem = arg[:-5] if arg.endswith(".json") else arg
+    if stem in found:
+        return found[stem]
+    raise SceneError(f"cannot read scene file {arg!r}: no such file, and no shipped scene of that name "
+                     f"(shipped: {', '.join(found)})")
+
+
 def load_scene(src, base_dir=None) -> Scene:
-    """Load and validate a scene from a JSON file path or a dict (SCENE_FORMAT.md). Mesh paths
-    are relative to the file's folder; for a dict, to `base_dir` (default: the current directory),
-    e.g. the folder of the file a caller read and edited.
+    """Load and validate a scene from a JSON file path, a shipped scene's name (scene_path) or a
+    dict (SCENE_FORMAT.md). Mesh paths are relative to the file's folder; for a dict, to
+    `base_dir` (default: the current directory), e.g. the folder of the file a caller read and
+    edited.
 
     Raises SceneError naming the JSON path of the first invalid field."""
     if isinstance(src, Scene):
@@ -510,7 +543,7 @@ def load_scene(src, base_dir=None) -> Scene:
     if isinstance(src, (str, os.PathLike)):
         if base_dir is not None:
             raise SceneError("base_dir: only for a dict scene (a file's mesh paths are relative to its folder)")
-        source = os.fspath(src)
+        source = scene_path(src)
         try:
             with open(source, "r", encoding="utf-8") as fh:
                 data = json.load(fh)
