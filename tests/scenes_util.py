@@ -61,11 +61,12 @@ def pipeline(d, rsm_resolution=32):
 
 
 
-def whole_pixels(scene, tracer, k=4):
+def whole_pixels(scene, tracer, k=16):
     """(H, W) bool: pixels all of whose k x k sub-pixel camera rays (the G-buffer at k times the
     resolution, whose pixel centres are those sub-pixel points) hit the centre's material with
-    its shading normal: pixels wholly on one face of their centre's surface, where the
-    reference's footprint average and the G-buffer methods' centre value estimate the same."""
+    its shading normal, within a pixel footprint of the centre's tangent plane: pixels wholly on
+    one face of their centre's surface, where the reference's footprint average and the G-buffer
+    methods' centre value estimate the same. (k = 4 let through pixels down to 0.9 covered.)"""
     import numpy as np
     from vsgl_cl import raycast
 
@@ -74,7 +75,11 @@ def whole_pixels(scene, tracer, k=4):
     fine = raycast.render_gbuffer(scene.with_resolution(k * w, k * h), tracer)
     mat = fine.material.reshape(h, k, w, k)
     nrm = fine.normal.reshape(h, k, w, k, 3)
-    same = (mat == centre.material[:, None, :, None]) & (
-        np.sum(nrm * centre.normal[:, None, :, None, :], axis=-1) > 0.9999)
+    gap = (fine.position.astype(np.float64) + fine.frame_origin).reshape(h, k, w, k, 3) - (
+        centre.position.astype(np.float64) + centre.frame_origin)[:, None, :, None, :]
+    dist = np.linalg.norm(centre.position.astype(np.float64) + centre.frame_origin - scene.camera.position, axis=-1)
+    foot = dist * 2 * np.tan(np.radians(scene.camera.fov_y_deg) / 2) / h       # a pixel's footprint
+    n = centre.normal[:, None, :, None, :]
+    same = ((mat == centre.material[:, None, :, None]) & (np.sum(nrm * n, axis=-1) > 0.9999)
+            & (np.abs(np.sum(gap * n, axis=-1)) <= foot[:, None, :, None]))
     return (centre.material >= 0) & same.all(axis=(1, 3))
-

@@ -87,16 +87,16 @@ def test_importance_sampled_vpl_subsets_are_unbiased_and_redrawn_each_frame(floo
 def test_vpl_visibility_agrees_with_the_reference_within_bias_and_noise():
     """EVALUATION.md: vpl_visibility at a high RSM resolution matches the path-traced reference
     within the reference's noise plus a stated bias budget (0.5%: the VPL model's at RSM 128^2;
-    measured 0.00%), and the footprint treatment of the singularity brings it closer than the
-    raw point-light sum (vpl_footprint=False, +0.18%). Both are taken over the pixels wholly on
-    their centre's surface (scenes_util.whole_pixels), where the reference's footprint average
-    and the centre value that vpl_visibility shades estimate the same: over all pixels it reads
-    2.2% low, all of it in the pixels that straddle an edge (223 of 576 by 32 x 32 sub-pixel
-    rays; 5.6% low there). (Before
-    the reference normalised by its true coverage it agreed over all pixels, 0.33%: its 8 x 8
-    coverage rays overcounted those pixels by ~6%. The budget was once the measured footprint
-    correction |raw - v| itself, which grows with any error in it: a footprint term off by pi,
-    v 1.4% low, passed; it fails the last assertion here, and test_pipeline's.)"""
+    measured -0.28%, the raw point-light sum (vpl_footprint=False) -0.10%, the reference's
+    error 0.14%), over the pixels wholly on their centre's surface (scenes_util.whole_pixels),
+    where the reference's footprint average and the centre value that vpl_visibility shades
+    estimate the same: over all pixels it reads 2.2% low, all of it in the pixels that straddle
+    an edge (223 of 576 by 32 x 32 sub-pixel rays; 5.6% low there). The footprint discs are a
+    bounded correction (0.18% here) that this scene cannot tell from the raw sum: an earlier
+    version asserted they bring v closer, which held only over a mask that let edge pixels in
+    (helper 40). (Before the reference normalised by its own samples it agreed over all pixels,
+    0.33%: its 8 x 8 coverage rays overcounted those pixels by ~6%. A footprint term off by pi
+    fails test_pipeline's VSGL-to-VPL convergence tests, not this one.)"""
     from test_scenes import SCENE_FILES, SCENE_IDS, _small
 
     d = _small(SCENE_FILES[SCENE_IDS.index("cornell_glossy")], 24)
@@ -107,9 +107,12 @@ def test_vpl_visibility_agrees_with_the_reference_within_bias_and_noise():
         v = mean(r.render("vpl_visibility").aovs["indirect"])
         raw = mean(r.render("vpl_visibility", vpl_footprint=False).aovs["indirect"])
     R = mean(ref.aovs["indirect"])
-    se = np.sqrt(np.sum(ref.aovs["indirect_stderr"][inner].astype(np.float64) ** 2)) / (3 * inner.sum())
+    # the error of the mean over pixels and channels, the channels' errors taken as correlated
+    # (one light path carries all three): sqrt(sum over pixels of their channel sum^2) / (3 n)
+    se_px = ref.aovs["indirect_stderr"][inner].astype(np.float64).sum(axis=-1)
+    se = np.sqrt(np.sum(se_px ** 2)) / (3 * inner.sum())
     bias = abs(raw - v)
     print(f"vpl_visibility {v:.5f}, raw {raw:.5f}, reference {R:.5f} +- {se:.5f}; footprint bias {bias / v:.2%}")
     assert bias / v < 0.15                        # the singularity handling is a bounded correction
     assert abs(v - R) <= 0.005 * R + 4 * se       # agreement within the stated bias plus noise
-    assert abs(v - R) < abs(raw - R)              # the footprint discs help
+    assert abs(raw - R) <= 0.005 * R + 4 * se     # and the raw sum's: the footprint is not the error

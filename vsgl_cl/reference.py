@@ -9,8 +9,9 @@ combined by multiple importance sampling.
 
 Camera vertex. Each sample of pixel j traces a camera ray through a uniform point of the pixel
   (the pinhole of raycast.camera_rays); its hit x is kept where it lies on the centre's surface
-  S_j (_Pixels.same_surface), else the sample is 0 ("What is estimated" says how the pixel's sum
-  is normalised). C and A start from it.
+  S_j (_Pixels.same_surface); else the sample has no camera vertex, and only the light-traced
+  splats that land in the pixel are in it ("What is estimated" says how the pixel's sum is
+  normalised). C and A start from it.
 C, camera (the former estimator, alone before). From x draw wi by a one-sample mixture of
   cosine-weighted hemisphere sampling (probability p = lum(rho_d) / (lum(rho_d) + lum(k_s)),
   lum = mean of RGB) and GGX visible-normal sampling of the half vector h around n for v (Dupuy &
@@ -44,10 +45,11 @@ p_C / (p_C + p_A [+ p_L]), for A F / (p_A + p_C [+ p_L]), for L w F / (M p_A pdf
 cos_x / r^2) times p_L / (p_C + p_A + p_L). w(x) is evaluated at the path's own x (C and A: the
 jittered camera hit; L: the light path's hit), so every path's weights sum to 1 and the sum is
 unbiased for J_j. p_L enters only for the light-traced specular lobes,
-and only in pixels with c_j > 0 (the only ones that take splats); other lobes are shared by C
-and A. One sample of the estimator per pixel is one camera vertex with one C and one A sample,
-and the splats of M light paths: samples are independent and identically distributed, so the
-standard error below stays honest. `strategy` "camera" runs C alone and "light" runs L alone on
+and only in pixels whose grid coverage g_j > 0 ("What is estimated"; the only ones that take
+splats); other lobes are shared by C and A. One sample of the estimator per pixel is one camera
+vertex with one C and one A sample, and the splats of M light paths: samples are independent
+and identically distributed, so the standard error below is honest where enough of them land on
+S_j ("Noise"). `strategy` "camera" runs C alone and "light" runs L alone on
 its lobes (C elsewhere); they estimate the same image and are what the tests compare. "light"
 converges slowly on near-mirror receivers (alpha ~ 1e-3 and below): a light path rarely lands in
 so narrow a lobe, its rare large samples are missing at any practical spp, and its standard
@@ -61,16 +63,17 @@ pixel's image-plane points s with x(s) on S_j of L(x(s) -> v(s)) ds = J_j / c_j,
 anti-aliased value of that surface, never light from another surface in the pixel. The estimate
 is the ratio of the pixel's sum of contributions (unbiased for N J_j over N samples) to its
 number of camera vertices on S_j (unbiased for N c_j): consistent, with a bias of order 1 / N
-where c_j < 1 and none where the pixel lies wholly on S_j (c_j = 1). Dividing by c_j measured on
-a fixed COVERAGE_SUBPIXELS^2 grid of sub-pixel rays instead, as before, was biased by (true /
-grid c_j) at every N, and systematically: an edge through a row or a diagonal of the grid (box
-edges under a symmetric camera) is counted on its covered side, so cornell_glossy's pixels that
-straddle an edge at 24^2 had a median 1.077x the coverage of 64x64 rays, and the image mean
-came out 1.6 % low (1024 spp; a ceiling ending inside a pixel column: 0.90x and 1.13x). The grid decides
-only which pixels have c_j = 0 (a surface under the centre narrower than its spacing, 1/8
-pixel): they keep the centre's hit as x (on S_j by definition) and take no splats, so their
-value is the centre's; and it normalises a pixel none of whose N vertices landed on S_j (then
-only splats can be in its sum). Why not the point value at the centre: L cannot estimate it (a
+where c_j < 1 (and, with probability (1 - c_j)^N, the fallback's below) and none where the
+pixel lies wholly on S_j (c_j = 1). Dividing by the coverage g_j of a fixed COVERAGE_SUBPIXELS^2
+grid of sub-pixel rays instead, as before, was biased by c_j / g_j at every N, and
+systematically: an edge through a row or a diagonal of the grid (box edges under a symmetric
+camera) is counted on its covered side, so cornell_glossy's pixels that straddle an edge at
+24^2 had a median g_j 1.077x the coverage of 64x64 rays, and the image mean came out 1.6 % low
+(1024 spp; a ceiling ending inside two pixel columns: 1.13x and 0.93x). The grid decides only
+which pixels have g_j = 0 (a surface under the centre narrower than its spacing, 1/8 pixel):
+they keep the centre's hit as x (on S_j by definition) and take no splats, so their value is
+the centre's; and g_j normalises a pixel none of whose N vertices landed on S_j (then only
+splats can be in its sum). Why not the point value at the centre: L cannot estimate it (a
 splat lands at a random x of the pixel) and the camera side finds a path through a lobe of width
 alpha only with probability ~(alpha d)^2 / area per sample (1e-5 to 1e-7 on the shipped mirror
 scenes), so where L's weight is large (caustics and reflections of lit surfaces in near-mirrors)
@@ -129,8 +132,11 @@ float64 numpy with the same GGX (D from |n x h|^2 + a^2 (n.h)^2, finite down to 
 Noise. Per pixel, the standard error of the ratio estimate by the delta method (_RatioStats:
 means, M2 and co-moment of (diffuse + glossy) and of the on-S_j indicator, merged batch by batch
 with Chan et al.'s parallel formula in float64); where c_j = 1 it is the standard error of the
-mean sqrt(M2 / (N (N - 1))). With spp = 1 no variance can be estimated; indirect_stderr is then
-the magnitude of the estimate (100 %), a placeholder that marks the image as unconverged.
+mean sqrt(M2 / (N (N - 1))). It is honest once a few tens of the pixel's vertices land on S_j
+(review, z-score RMS over pixels of a silhouette or strip: 1.4-1.7 at N c_j ~ 9, 1.5 at ~10,
+1.05-1.12 at 36-41; 31 at 2.6). With spp = 1, or fewer than two vertices on S_j, no variance
+can be estimated; indirect_stderr is then the magnitude of the estimate (100 %; at least the
+splats' own error where none landed), a placeholder that marks the pixel as unconverged.
 
 Random numbers: three numpy Generators, SeedSequence(seed, spawn_key=(frame, k)) for k = 0, 1, 2
 (numpy's keys for independent streams: every (seed, frame) pair draws its own numbers; seeding
@@ -161,7 +167,9 @@ LIGHT_TRACED_ALPHA_MAX = 0.3
 # Light paths per sample and valid pixel when `light_paths` is None (module docstring: 2 is the
 # measured compromise between the caustic scenes, which want more, and the rest).
 LIGHT_PATHS_PER_PIXEL = 2.0
-# Sub-pixel rays per axis that measure which part of each pixel shows the centre's surface.
+# Sub-pixel rays per axis of the grid coverage g_j (module docstring, "What is estimated"): which
+# pixels keep their centre's hit and take no splats (g_j = 0), and what normalises a pixel none
+# of whose camera vertices landed on its centre's surface.
 COVERAGE_SUBPIXELS = 8
 # "The same surface as the pixel centre": same material, shading normals within 30 degrees, and
 # within one pixel footprint of the centre's tangent plane.
@@ -198,7 +206,8 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
     -> {"indirect_diffuse": (H, W, 3) float32 radiance [W/(m^2 sr)] through the rho_d/pi term,
         averaged over each pixel's footprint on its centre's surface (module docstring),
         "indirect_glossy": (H, W, 3) float32 through the k_s * GGX term,
-        "indirect_stderr": (H, W, 3) float32 standard error of the mean of diffuse + glossy}.
+        "indirect_stderr": (H, W, 3) float32 standard error of diffuse + glossy (module
+        docstring, "Noise")}.
     Pixels that miss (material -1) are 0 in all three."""
     spp = _count("spp", spp)
     if batch is not None:
@@ -273,7 +282,7 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
                 done += k
                 bar.update(k)
             # The ratio estimate; where no camera vertex landed on S_j (few spp, small c_j), the
-            # coverage rays' c_j instead.
+            # grid coverage g_j instead.
             den = np.where(sum_on > 0, sum_on, spp * px.coverage)[:, None]
             out_d[pix] = sum_d / den
             out_s[pix] = sum_s / den
@@ -281,7 +290,13 @@ def render_reference(renderer, scene, gbuf, spp: int, seed: int = 0, progress: b
         bar.close()
     err = np.zeros((h * w, 3))
     if npx:
-        err[pix] = stats.stderr(px.coverage) if spp > 1 else np.abs(out_d[pix] + out_s[pix])
+        est = np.abs(out_d[pix] + out_s[pix])
+        if spp > 1:
+            err[pix] = stats.stderr(px.coverage)
+            few = sum_on < 2   # no variance estimate of the ratio there (module docstring, "Noise")
+            err[pix[few]] = np.maximum(err[pix[few]], est[few])
+        else:
+            err[pix] = est
     f = lambda a: np.ascontiguousarray(a.reshape(h, w, 3), np.float32)
     return {"indirect_diffuse": f(out_d), "indirect_glossy": f(out_s), "indirect_stderr": f(err)}
 
@@ -578,7 +593,7 @@ class _Pixels:
 
     def measure_coverage(self, cam, tracer):
         """Per pixel j: the lookup flat pixel -> j, the footprint tolerance of same_surface and
-        the coverage c_j (the fraction of the pixel whose camera ray hits the centre's surface,
+        the grid coverage g_j (the fraction of the pixel whose camera ray hits the centre's surface,
         from k x k sub-pixel rays)."""
         npx = len(self.pix)
         self.lookup = np.full(cam.h * cam.w, -1, np.int64)
@@ -607,10 +622,10 @@ class _Pixels:
 class _Samples:
     """The camera vertices x of one batch, one per sample of each valid pixel j, in (sample,
     pixel) order: the hit of the camera ray through a uniform point of pixel j, kept (on = True)
-    where it lies on the centre's surface, else a zero sample; pixels with c_j = 0 keep the
+    where it lies on the centre's surface, else a zero sample; pixels with g_j = 0 keep the
     centre's hit (module docstring, "What is estimated").
     Attributes as _Pixels' (one row per sample), plus w_cam = the camera density w(x) per m^2
-    (0 where no splat can land: c_j = 0) and live = the samples with on = True."""
+    (0 where no splat can land: g_j = 0) and live = the samples with on = True."""
 
     def __init__(self, px: _Pixels, cam: _Camera, tracer, u):
         npx = len(px.pix)
@@ -917,7 +932,7 @@ def _light_batch(px: _Pixels, ctx: _Context, cam: _Camera, u: np.ndarray):
         return empty
     path, j, x, nx, gx, mx, vx, wix, rc, cos_c, fy, pe, pv, cos_y, y = keep(
         s, path, j, x, nx, gx, mx, vx, wix, rc, cos_c, fy, pe, pv, cos_y, y)
-    # 4. The contribution W_j F / (w p_C + w p_A + M p_A pdf_vndf cos_x / r^2) (module docstring, "MIS").
+    # 4. The contribution w F / (w p_C + w p_A + M p_A pdf_vndf cos_x / r^2) (module docstring, "MIS").
     iz, oz = _dot(nx, wix), _dot(nx, vx)
     a2x = mats.a2[mx]
     inv_dx = inv_ggx_d_world(nx, _unit(wix + vx), a2x)
@@ -965,7 +980,7 @@ class _RatioStats:
 
     def stderr(self, coverage):
         """(n, 3), for count >= 2; pixels with mean(x) = 0 as their value is normalised: by the
-        coverage rays' c_j (n,)."""
+        grid coverage g_j (n,)."""
         n = self.count
         has = self.mx > 0
         mx = np.where(has, self.mx, 1.0)
