@@ -534,6 +534,29 @@ def test_animated_frame_and_few_samples(cornell):
     assert np.any(two["indirect_stderr"] > 0)
 
 
+def test_ratio_standard_error_by_the_delta_method():
+    """reference._RatioStats on synthetic samples, merged in uneven batches: y = x Y with x ~
+    Bernoulli(c) (a camera vertex on S_j or not) and Y a sample's value. 2000 independent
+    'pixels' of N = 200 samples: the reported standard error of R = sum(y) / sum(x) matches the
+    spread of R over them (sd of R: its own error is ~1.6 % here), and with Y constant the ratio
+    is exact, so the error is ~0 (dropping the co-moment term gave sqrt(2 M2_x) Y / (N c) ~ 0.08 Y: helper
+    41's M27)."""
+    rng = np.random.default_rng(7)
+    n, N, c = 2000, 200, 0.6
+    x = (rng.random((N, n)) < c).astype(np.float64)
+    Y = rng.exponential(1.0, (N, n, 3)) * [1.0, 2.0, 0.5]
+    for y, exact in ((x[..., None] * Y, False), (x[..., None] * np.array([0.3, 0.2, 0.1]), True)):
+        st = reference._RatioStats(n)
+        for a, b in ((0, 1), (1, 8), (8, 9), (9, 120), (120, 200)):
+            st.add(y[a:b], x[a:b])
+        err = st.stderr(np.full(n, c))
+        R = y.sum(axis=0) / x.sum(axis=0)[:, None]
+        if exact:
+            assert np.all(err < 1e-6 * R), err.max()   # cancellation leaves ~1e-9 R; the mutant 0.08 R
+        else:
+            np.testing.assert_allclose(np.sqrt(np.mean(err ** 2, axis=0)), R.std(axis=0, ddof=1), rtol=0.05)
+
+
 def test_renderer_keys_the_reference_with_seed_and_frame(cornell):
     """Renderer.render("reference", frame=i, seed=s) draws render_reference's (s, i) numbers."""
     r, _ = cornell
@@ -887,6 +910,66 @@ def test_glossy_floor_lights_a_wall_at_grazing_angles():
     np.testing.assert_allclose(want(32), w, rtol=1e-3)
     dif, glo, err = _render(r, gb, 1024, seed=24)
     _check_image((dif, err), w, 0.035)   # 1.2 % standard error; without that cos_x it read 5 % low
+
+
+@pytest.mark.parametrize("floor", ["diffuse", "glossy"])
+def test_shading_normals_at_the_camera_vertex(tmp_path, floor):
+    """The ceiling is an OBJ whose vertex normals all lean 15 degrees toward +x, the side a point
+    light lights the floor on, so at the camera vertex x the shading cosine n_s . wi is not the
+    geometric one. L(x) = rho_c/pi int L_floor(y -> x) max(n_s . wi, 0) cos_y / r^2 dA_y, by
+    quadrature; the glossy floor's lobe (alpha 0.25, with a diffuse part) is light-traced, so
+    all three strategies and their balance weights meet the shading normal at x. (helper 41:
+    cosines at x taken with the geometric normal in C's weight, L's integrand or the camera
+    density, and the balance weights' diffuse terms, passed every test before; the worst moved
+    mesh_torus_knot's image 1.4 %.)"""
+    lean = {"diffuse": 15.0, "glossy": 25.0}[floor]
+    s, c = np.sin(np.radians(lean)), np.cos(np.radians(lean))
+    light, kd, ks, rough = np.array([1.2, 0.8, -0.1]), RHO_FLOOR, 0.8, 0.5
+    mats = {"floor": ({"diffuse": kd.tolist()} if floor == "diffuse" else
+                      {"diffuse": [0.0] * 3, "specular": [ks] * 3, "roughness": rough}),
+            "ceiling": {"diffuse": RHO_CEIL.tolist()}}
+    obj = tmp_path / "ceiling.obj"
+    obj.write_text(f"v -3 1 -3\nv 3 1 -3\nv 3 1 3\nv -3 1 3\nvn {s} {-c} 0\nf 1//1 2//1 3//1\nf 1//1 3//1 4//1\n")
+    d = _plates(ROOM_HALF, mats, light, I_1, CAM_UP)
+    d["objects"][1] = {"type": "mesh", "path": str(obj), "material": "ceiling"}
+    r, gb, x, n, _ = _setup(d)
+    assert np.all(gb.material == 1) and np.allclose(n, [s, -c, 0], atol=1e-6)
+    ns = np.array([s, -c, 0.0])
+    f_floor = mats["floor"]
+
+    def want(panels):
+        Y, W = _plate_nodes(ROOM_HALF, 0.0, panels)
+        dl = light - Y
+        rl = np.linalg.norm(dl, axis=1)
+        up = np.tile([0.0, 1.0, 0.0], (len(Y), 1))
+        e = I_1 * dl[:, 1] / rl ** 3
+
+        def at(p, v):
+            out = np.empty((len(p), 3))
+            for i, xi in enumerate(p):
+                dx = Y - xi
+                r2 = np.sum(dx * dx, 1)
+                wi = dx / np.sqrt(r2)[:, None]
+                f = ggx_brdf(up, dl / rl[:, None], -wi, f_floor["diffuse"], f_floor.get("specular", [0.0] * 3),
+                             f_floor.get("roughness", 1.0))
+                cos_x = np.maximum(wi @ ns, 0.0)           # 25 degrees: the shading horizon cuts the floor
+                out[i] = np.sum((W * e * cos_x * (-wi[:, 1]) / r2)[:, None] * f, 0)
+            return out * RHO_CEIL / np.pi
+        return _footprint_mean(r, at, 2, 1.0, ROOM_HALF)
+    w = want(32)
+    np.testing.assert_allclose(want(24), w, rtol=1e-3)
+    flat_ratio = w[:, 0].sum() / _footprint_mean(r, lambda p, v: _lit_by_floor(p, *_plate_nodes(ROOM_HALF, 0.0, 32),
+                                                 _point_irradiance(_plate_nodes(ROOM_HALF, 0.0, 32)[0], light, I_1)),
+                                                 2, 1.0, ROOM_HALF)[:, 0].sum()
+    if floor == "diffuse":
+        assert flat_ratio > 1.07, flat_ratio             # the shading normal matters here (1.094)
+    # glossy: light tracing takes most of the floor's lobe; with the geometric normal at x in
+    # the camera density or in L's integrand the image reads 2.2-2.3 % low (helper 41's M07,
+    # M10: caught), in C's p_L 1.0 % (M04: at the edge), in L's MIS cos_x and camera cosine
+    # 0.5-0.9 % (M05, M06: within the noise at 2048 spp, 0.37 %)
+    spp, tol = {"diffuse": (512, 0.025), "glossy": (2048, 0.01)}[floor]
+    dif, glo, err = _render(r, gb, spp, seed=25)
+    _check_image((dif + glo, err), w, tol)
 
 
 def test_strategies_draw_from_their_own_streams(monkeypatch, cornell):
