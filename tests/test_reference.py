@@ -867,6 +867,62 @@ def test_shading_normals_at_the_second_vertex(tmp_path):
     _check_image((dif, err), w, 0.02)
 
 
+def test_shading_horizon_at_the_second_vertex(tmp_path):
+    """A glossy floor (a light-traced lobe, alpha 0.25, and a diffuse part) whose vertex normals
+    all lean 35 degrees toward +x: its shading horizon hides each ceiling point x from the floor
+    beyond Y_x = x_x + cot 35 and the light beyond Y_x = 1.2 + 0.8 cot 35, inside the floor, so
+    f(n_s; l, wo) max(n_s . l, 0) [n_s . wo > 0] cuts what the ceiling receives (quadrature on
+    panels split at the view-side cut, a jump). (helper 41: NEE or the lit-point strategy
+    without y's shading horizon, and the lit points' or light paths' densities with y's
+    shading cosine, passed every test before.)"""
+    lean = np.radians(35.0)
+    s, c = np.sin(lean), np.cos(lean)
+    light, kd, ks, rough = np.array([1.2, 0.8, -0.1]), 0.3 * RHO_FLOOR, 0.6, 0.5
+    obj = tmp_path / "floor.obj"
+    obj.write_text(f"v -3 0 -3\nv 3 0 -3\nv 3 0 3\nv -3 0 3\nvn {s} {c} 0\nf 1//1 4//1 3//1\nf 1//1 3//1 2//1\n")
+    mats = {"floor": {"diffuse": kd.tolist(), "specular": [ks] * 3, "roughness": rough},
+            "ceiling": {"diffuse": RHO_CEIL.tolist()}}
+    d = _plates(ROOM_HALF, mats, light, I_1, CAM_UP)
+    d["objects"][0] = {"type": "mesh", "path": str(obj), "material": "floor"}
+    r, gb, x, _, _ = _setup(d)
+    assert np.all(gb.material == 1)
+    ns = np.array([s, c, 0.0])
+    g, gw = np.polynomial.legendre.leggauss(4)
+
+    def nodes(a, b, panels):
+        e = np.linspace(a, b, panels + 1)
+        return ((0.5 * (e[:-1, None] + e[1:, None]) + 0.5 * np.diff(e)[:, None] * g).ravel(),
+                (0.5 * np.diff(e)[:, None] * gw).ravel())
+
+    def want(panels):
+        def at(p, v):
+            out = np.empty((len(p), 3))
+            for i, xi in enumerate(p):
+                b = min(ROOM_HALF, xi[0] + c / s)          # n_s . (x - Y) > 0 for Y_x < b
+                (ux, wx), (uz, wz) = nodes(-ROOM_HALF, b, panels), nodes(-ROOM_HALF, ROOM_HALF, panels)
+                X, Z = np.meshgrid(ux, uz)
+                Y = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
+                W = np.outer(wz, wx).ravel()
+                dl = light - Y
+                rl = np.linalg.norm(dl, axis=1)
+                dx = xi - Y
+                r2 = np.sum(dx * dx, 1)
+                n = np.tile(ns, (len(Y), 1))
+                f = ggx_brdf(n, dl / rl[:, None], dx / np.sqrt(r2)[:, None], kd, [ks] * 3, rough)
+                e = I_1 * np.maximum(dl @ ns, 0.0) / rl ** 3            # the shading cosine at y
+                out[i] = np.sum((W * e / (r2 * r2))[:, None] * f, 0)  # cos_x cos_y = (1 / r)^2
+            return out * RHO_CEIL / np.pi
+        return _footprint_mean(r, at, 2, 1.0, ROOM_HALF)
+    w = want(24)
+    np.testing.assert_allclose(want(16), w, rtol=1e-3)
+    dif, glo, err = _render(r, gb, 1024, seed=26)
+    # 0.31 % standard error. Mutants (helper 41's): the lit-point strategy without y's horizon
+    # reads +2.4 % (M14), C's p_C with y's shading cosine -7 % (M03), C's diffuse balance weight
+    # with p_L -1.35 % (M01): caught; the light paths' density with y's shading cosine -1.0 %
+    # (M17), NEE without y's horizon +0.35 % (M13, L takes most of the lobe): within the noise
+    _check_image((dif + glo, err), w, 0.012)
+
+
 def test_glossy_floor_lights_a_wall_at_grazing_angles():
     """A glossy floor (k_d = 0, alpha 0.25: a light-traced lobe) reflects a point light close to
     a diffuse wall onto that wall, so the wall's points x receive it at grazing angles (cos_x
