@@ -388,6 +388,34 @@ def test_silhouette_pixels_average_over_their_true_coverage():
         assert lit[col == 11].sum() > 8 and np.all(err2[lit] > 0), seed
 
 
+def test_pixels_on_a_crease_average_over_their_centres_face_only():
+    """The ceiling folds up by 45 degrees at a crease inside pixel column 7: the column's centres
+    lie on the flat face (its right 0.6), its left 0.4 shows the folded face, whose normals are
+    45 degrees off, more than SAME_SURFACE_COS's 30. So the column must estimate the flat face's
+    radiance over its part of each pixel (quadrature, the silhouette test's oracle); with a 60
+    degree threshold it mixed in the folded face (helper 41's M31: single pixels up to 4x on
+    mesh_torus_knot)."""
+    cam = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [16, 16]}
+    d = _plates(ROOM_HALF, {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}},
+                LIGHT_1, I_1, cam)
+    th = np.tan(np.radians(35.0))
+    xe = -0.95 * (7.4 / 16 * 2 - 1) * th               # the crease under image column 7.4 (right = -x)
+    d["objects"][1] = _quad([-ROOM_HALF, 1, -ROOM_HALF], [xe + ROOM_HALF, 0, 0], [0, 0, 2 * ROOM_HALF], "ceiling")
+    d["objects"].append(_quad([xe, 1, -ROOM_HALF], [0, 0, 2 * ROOM_HALF], [2, 2, 0], "ceiling"))
+    r, gb, x, n, _ = _setup(d)
+    cols = np.arange(256) % 16
+    assert np.all(gb.material == 1)
+    assert np.allclose(n[cols >= 7], [0, -1, 0], atol=1e-6) and not np.allclose(n[cols == 6], [0, -1, 0], atol=0.1)
+    dif, glo, err = _render(r, gb, 1024, seed=27)
+    fn = lambda p, v: _diffuse_expected(p, 96)
+    for c, span in ((7, (0.4, 1.0)), (8, (0.0, 1.0))):
+        want = _footprint_mean(r, fn, 3, 1.0, 8.0, span)[cols == c]
+        got, e = dif[cols == c], err[cols == c]
+        ratio = got[:, 0].sum() / want[:, 0].sum()
+        z = (got[:, 0] - want[:, 0]) / e[:, 0]
+        assert abs(ratio - 1) < 0.04 and np.sqrt(np.mean(z ** 2)) < 1.6, (c, ratio, z)
+
+
 @pytest.mark.parametrize("smith", ["correlated", "separable"])
 @pytest.mark.parametrize("roughness", [0.3, 0.9])
 def test_device_and_analytic_specular_weights_agree(monkeypatch, roughness, smith):
