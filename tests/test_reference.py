@@ -788,6 +788,25 @@ def _lit_by_floor(x, Y, W, e_floor):
     return out * RHO_CEIL / np.pi * RHO_FLOOR / np.pi
 
 
+def _floor_bounce(p, Y, W, light, inten, mat, n_x):
+    """The floor's one-bounce light (P, 3) at receiver points p with unit shading normal n_x (3,),
+    before the receiver's BRDF: sum over floor nodes Y (y = 0, normal +y; weights W) of
+    L_floor(y -> x) max(n_x . wi, 0) cos_y / r^2, L_floor = f(y; light, x) I cos_l / r_l^2
+    (oracles.ggx_brdf of the material dict `mat`) for a point light at `light`."""
+    dl = light - Y
+    rl = np.linalg.norm(dl, axis=1)
+    up = np.tile([0.0, 1.0, 0.0], (len(Y), 1))
+    e = inten * dl[:, 1] / rl ** 3
+    out = np.empty((len(p), 3))
+    for i, xi in enumerate(p):
+        dx = Y - xi
+        r2 = np.sum(dx * dx, 1)
+        wi = dx / np.sqrt(r2)[:, None]
+        f = ggx_brdf(up, dl / rl[:, None], -wi, mat["diffuse"], mat.get("specular", [0.0] * 3), mat.get("roughness", 1.0))
+        out[i] = np.sum((W * e * np.maximum(wi @ n_x, 0.0) * -wi[:, 1] / r2)[:, None] * f, 0)
+    return out
+
+
 def _point_irradiance(Y, pos, inten, n=None, spot=None):
     """I S(theta) (n . l) / r^2 at floor points Y (shading normals n, default +y) from a point or
     spot light (spot = (unit direction, cutoff, beam); S: the falloff of oracles.spot_falloff)."""
@@ -975,21 +994,9 @@ def test_glossy_floor_lights_a_wall_at_grazing_angles():
         X, Z = np.meshgrid(ux, uz)
         Y = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
         W = np.outer(wz, wx).ravel()
-        dl = light - Y
-        rl = np.linalg.norm(dl, axis=1)
-        up = np.tile([0.0, 1.0, 0.0], (len(Y), 1))
-
-        def at(p, v):
-            out = np.empty((len(p), 3))
-            for i, xi in enumerate(p):
-                dx = xi - Y
-                r2 = np.sum(dx * dx, 1)
-                wo = dx / np.sqrt(r2)[:, None]
-                f = ggx_brdf(up, dl / rl[:, None], wo, [0.0] * 3, [ks] * 3, rough)[:, 0]
-                ly = f * inten * dl[:, 1] / rl ** 3                 # floor radiance toward x
-                out[i] = np.sum(W * ly * (-dx[:, 2]) * dx[:, 1] / r2 ** 2)   # cos_x cos_y / r^2
-            return out * rho / np.pi
-        return _footprint_mean(r, at, 2, 0.0, 2.0, axis=2)
+        floor = d["materials"]["floor"]
+        return _footprint_mean(r, lambda p, v: _floor_bounce(p, Y, W, light, inten, floor, np.array([0.0, 0.0, 1.0]))
+                               * rho / np.pi, 2, 0.0, 2.0, axis=2)
     w = want(48)
     np.testing.assert_allclose(want(32), w, rtol=1e-3)
     dif, glo, err = _render(r, gb, 1024, seed=24)
@@ -1021,25 +1028,10 @@ def test_shading_normals_at_the_camera_vertex(tmp_path, floor):
     ns = np.array([s, -c, 0.0])
     f_floor = mats["floor"]
 
-    def want(panels):
+    def want(panels):   # at 25 degrees the shading horizon at x cuts the floor (the max in _floor_bounce)
         Y, W = _plate_nodes(ROOM_HALF, 0.0, panels)
-        dl = light - Y
-        rl = np.linalg.norm(dl, axis=1)
-        up = np.tile([0.0, 1.0, 0.0], (len(Y), 1))
-        e = I_1 * dl[:, 1] / rl ** 3
-
-        def at(p, v):
-            out = np.empty((len(p), 3))
-            for i, xi in enumerate(p):
-                dx = Y - xi
-                r2 = np.sum(dx * dx, 1)
-                wi = dx / np.sqrt(r2)[:, None]
-                f = ggx_brdf(up, dl / rl[:, None], -wi, f_floor["diffuse"], f_floor.get("specular", [0.0] * 3),
-                             f_floor.get("roughness", 1.0))
-                cos_x = np.maximum(wi @ ns, 0.0)           # 25 degrees: the shading horizon cuts the floor
-                out[i] = np.sum((W * e * cos_x * (-wi[:, 1]) / r2)[:, None] * f, 0)
-            return out * RHO_CEIL / np.pi
-        return _footprint_mean(r, at, 2, 1.0, ROOM_HALF)
+        return _footprint_mean(r, lambda p, v: _floor_bounce(p, Y, W, light, I_1, f_floor, ns) * RHO_CEIL / np.pi,
+                               2, 1.0, ROOM_HALF)
     w = want(32)
     np.testing.assert_allclose(want(24), w, rtol=1e-3)
     flat_ratio = w[:, 0].sum() / _footprint_mean(r, lambda p, v: _lit_by_floor(p, *_plate_nodes(ROOM_HALF, 0.0, 32),
