@@ -413,7 +413,7 @@ def test_pixels_on_a_crease_average_over_their_centres_face_only():
         got, e = dif[cols == c], err[cols == c]
         ratio = got[:, 0].sum() / want[:, 0].sum()
         z = (got[:, 0] - want[:, 0]) / e[:, 0]
-        assert abs(ratio - 1) < 0.04 and np.sqrt(np.mean(z ** 2)) < 1.6, (c, ratio, z)
+        assert abs(ratio - 1) < 0.04 and 0.5 < np.sqrt(np.mean(z ** 2)) < 1.6 and np.abs(z).max() < 4.5, (c, ratio, z)
 
 
 @pytest.mark.parametrize("smith", ["correlated", "separable"])
@@ -917,9 +917,10 @@ def test_shading_normals_at_the_second_vertex(tmp_path):
 def test_shading_horizon_at_the_second_vertex(tmp_path):
     """A glossy floor (a light-traced lobe, alpha 0.25, and a diffuse part) whose vertex normals
     all lean 35 degrees toward +x: its shading horizon hides each ceiling point x from the floor
-    beyond Y_x = x_x + cot 35 and the light beyond Y_x = 1.2 + 0.8 cot 35, inside the floor, so
-    f(n_s; l, wo) max(n_s . l, 0) [n_s . wo > 0] cuts what the ceiling receives (quadrature on
-    panels split at the view-side cut, a jump). (helper 41: NEE or the lit-point strategy
+    beyond Y_x = x_x + cot 35, inside the floor, so f(n_s; l, wo) (n_s . l) [n_s . wo > 0] cuts
+    what the ceiling receives (quadrature on panels split at that cut, a jump; worth 2.2 %). The
+    light-side cut, Y_x = 1.2 + 0.8 cot 35 = 2.34, lies beyond it for every x seen, so it is not
+    tested here (helper 42); the shading cosine at y is (0.69x the geometric one's image). (helper 41: NEE or the lit-point strategy
     without y's shading horizon, and the lit points' or light paths' densities with y's
     shading cosine, passed every test before.)"""
     lean = np.radians(35.0)
@@ -964,8 +965,9 @@ def test_shading_horizon_at_the_second_vertex(tmp_path):
     np.testing.assert_allclose(want(16), w, rtol=1e-3)
     dif, glo, err = _render(r, gb, 1024, seed=26)
     # 0.31 % standard error. Mutants (helper 41's): the lit-point strategy without y's horizon
-    # reads +2.4 % (M14), C's p_C with y's shading cosine -7 % (M03), C's diffuse balance weight
-    # with p_L -1.35 % (M01): caught; the light paths' density with y's shading cosine -1.0 %
+    # reads +2.4 % (M14), C's p_C with y's shading cosine -7 % (M03): caught; C's diffuse balance
+    # weight with p_L -1.35 % (M01): caught at this seed, not at ~30 % of seeds (helper 42); the
+    # light paths' density with y's shading cosine -1.0 %
     # (M17), NEE without y's horizon +0.35 % (M13, L takes most of the lobe): within the noise
     _check_image((dif + glo, err), w, 0.012)
 
@@ -1028,7 +1030,8 @@ def test_shading_normals_at_the_camera_vertex(tmp_path, floor):
     ns = np.array([s, -c, 0.0])
     f_floor = mats["floor"]
 
-    def want(panels):   # at 25 degrees the shading horizon at x cuts the floor (the max in _floor_bounce)
+    def want(panels):   # at 25 degrees x's shading horizon cuts the floor (the max in _floor_bounce) where the
+        # glossy lobe sends almost nothing (3.7e-5 of the image: that horizon is not tested here)
         Y, W = _plate_nodes(ROOM_HALF, 0.0, panels)
         return _footprint_mean(r, lambda p, v: _floor_bounce(p, Y, W, light, I_1, f_floor, ns) * RHO_CEIL / np.pi,
                                2, 1.0, ROOM_HALF)
@@ -1043,7 +1046,7 @@ def test_shading_normals_at_the_camera_vertex(tmp_path, floor):
     # the camera density or in L's integrand the image reads 2.2-2.3 % low (helper 41's M07,
     # M10: caught), in C's p_L 1.0 % (M04: at the edge), in L's MIS cos_x and camera cosine
     # 0.5-0.9 % (M05, M06: within the noise at 2048 spp, 0.37 %)
-    spp, tol = {"diffuse": (512, 0.025), "glossy": (2048, 0.01)}[floor]
+    spp, tol = {"diffuse": (512, 0.015), "glossy": (2048, 0.01)}[floor]   # 0.33 % and 0.37 % standard error
     dif, glo, err = _render(r, gb, spp, seed=25)
     _check_image((dif + glo, err), w, tol)
 
