@@ -914,18 +914,21 @@ def test_shading_normals_at_the_second_vertex(tmp_path):
     _check_image((dif, err), w, 0.02)
 
 
-def test_shading_horizon_at_the_second_vertex(tmp_path):
+@pytest.mark.parametrize("cut", ["view", "light"])
+def test_shading_horizon_at_the_second_vertex(tmp_path, cut):
     """A glossy floor (a light-traced lobe, alpha 0.25, and a diffuse part) whose vertex normals
     all lean 35 degrees toward +x: its shading horizon hides each ceiling point x from the floor
-    beyond Y_x = x_x + cot 35, inside the floor, so f(n_s; l, wo) (n_s . l) [n_s . wo > 0] cuts
-    what the ceiling receives (quadrature on panels split at that cut, a jump; worth 2.2 %). The
-    light-side cut, Y_x = 1.2 + 0.8 cot 35 = 2.34, lies beyond it for every x seen, so it is not
-    tested here (helper 42); the shading cosine at y is (0.69x the geometric one's image). (helper 41: NEE or the lit-point strategy
+    beyond Y_x = x_x + cot 35 (0.77-2.09 over the ceiling seen) and the light beyond Y_x =
+    light_x + light_y cot 35, so f(n_s; l, wo) max(n_s . l, 0) [n_s . wo > 0] cuts what the
+    ceiling receives (quadrature on panels ending at the nearer cut: a jump or a kink). With the
+    light at (1.2, 0.8) the view-side cut binds (the light's is at 2.34); at (-0.3, 0.4) the
+    light's does (0.27). (The first alone left the light-side horizon untested: helper 42.) (helper 41: NEE or the lit-point strategy
     without y's shading horizon, and the lit points' or light paths' densities with y's
     shading cosine, passed every test before.)"""
     lean = np.radians(35.0)
     s, c = np.sin(lean), np.cos(lean)
-    light, kd, ks, rough = np.array([1.2, 0.8, -0.1]), 0.3 * RHO_FLOOR, 0.6, 0.5
+    light = {"view": np.array([1.2, 0.8, -0.1]), "light": np.array([-0.3, 0.4, -0.1])}[cut]
+    kd, ks, rough = 0.3 * RHO_FLOOR, 0.6, 0.5
     obj = tmp_path / "floor.obj"
     obj.write_text(f"v -3 0 -3\nv 3 0 -3\nv 3 0 3\nv -3 0 3\nvn {s} {c} 0\nf 1//1 4//1 3//1\nf 1//1 3//1 2//1\n")
     mats = {"floor": {"diffuse": kd.tolist(), "specular": [ks] * 3, "roughness": rough},
@@ -946,7 +949,8 @@ def test_shading_horizon_at_the_second_vertex(tmp_path):
         def at(p, v):
             out = np.empty((len(p), 3))
             for i, xi in enumerate(p):
-                b = min(ROOM_HALF, xi[0] + c / s)          # n_s . (x - Y) > 0 for Y_x < b
+                # n_s . (x - Y) > 0 for Y_x < x_x + cot, n_s . (light - Y) > 0 for Y_x < light_x + light_y cot
+                b = min(ROOM_HALF, xi[0] + c / s, light[0] + light[1] * c / s)
                 (ux, wx), (uz, wz) = nodes(-ROOM_HALF, b, panels), nodes(-ROOM_HALF, ROOM_HALF, panels)
                 X, Z = np.meshgrid(ux, uz)
                 Y = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
@@ -961,14 +965,15 @@ def test_shading_horizon_at_the_second_vertex(tmp_path):
                 out[i] = np.sum((W * e / (r2 * r2))[:, None] * f, 0)  # cos_x cos_y = (1 / r)^2
             return out * RHO_CEIL / np.pi
         return _footprint_mean(r, at, 2, 1.0, ROOM_HALF)
-    w = want(24)
-    np.testing.assert_allclose(want(16), w, rtol=1e-3)
+    w = want(36)
+    np.testing.assert_allclose(want(24), w, rtol=1e-3)   # the light 0.4 above the floor: a sharper peak
     dif, glo, err = _render(r, gb, 1024, seed=26)
-    # 0.31 % standard error. Mutants (helper 41's): the lit-point strategy without y's horizon
-    # reads +2.4 % (M14), C's p_C with y's shading cosine -7 % (M03): caught; C's diffuse balance
-    # weight with p_L -1.35 % (M01): caught at this seed, not at ~30 % of seeds (helper 42); the
-    # light paths' density with y's shading cosine -1.0 %
-    # (M17), NEE without y's horizon +0.35 % (M13, L takes most of the lobe): within the noise
+    # 0.31 % / 0.40 % standard error. Mutants, view / light case: the lit-point strategy without
+    # y's view-side horizon +2.4 % / 0 (helper 41's M14), C's p_C with y's shading cosine -7.0 /
+    # +0.6 % (M03), C's diffuse balance weight with p_L -1.35 / -2.25 % (M01), the light paths'
+    # density with y's shading cosine -1.0 / -2.7 % (M17), NEE without y's light-side horizon 0 /
+    # -3.6 %: caught. NEE without y's view-side horizon (M13, +0.35 %), the lit-point and
+    # light-traced strategies without the light-side one (-0.75 %, -0.25 %): within the noise.
     _check_image((dif + glo, err), w, 0.012)
 
 
