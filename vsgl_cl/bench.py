@@ -4,7 +4,6 @@ within one run, on one device."""
 from __future__ import annotations
 
 import datetime
-import glob
 import json
 import math
 import os

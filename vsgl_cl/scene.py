@@ -6,6 +6,7 @@ float64 triangle arrays (the tracer converts them to float32 relative to a local
 """
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
@@ -500,8 +501,6 @@ def _obj_index(tok: str, count: int) -> int:
 def shipped_scenes() -> list[str]:
     """Paths of the shipped scenes (the package's `vsgl_cl.scenes`: a wheel's copy, or the
     checkout's scenes/ folder). Raises FileNotFoundError when there are none."""
-    import glob
-
     from .device import package_dir
 
     d = package_dir("scenes", "cornell_glossy.json")
