@@ -57,9 +57,7 @@ def _plate_nodes(half, y, panels, order=4):
 
 def _ceiling_radiance(Y, rho, light, intensity):
     """Direct radiance (P, 3) leaving the diffuse ceiling (normal -y) at Y, point light below it."""
-    dl = np.asarray(light) - Y
-    rl = np.linalg.norm(dl, axis=1)
-    return np.asarray(rho) / np.pi * (intensity * np.clip(-dl[:, 1], 0, None) / rl ** 3)[:, None]
+    return np.asarray(rho) / np.pi * _point_irradiance(Y, light, intensity, n=np.tile([0.0, -1.0, 0.0], (len(Y), 1)))
 
 
 def _pixel_nodes(r, order, plane_y, half, span=(0.0, 1.0), axis=1):
@@ -102,30 +100,48 @@ def _render(r, gb, spp, seed=0, **kw):
 # --------------------------------------------------------------------------- 1. diffuse plates
 RHO_FLOOR, RHO_CEIL = np.array([0.7, 0.5, 0.3]), np.array([0.6, 0.6, 0.6])
 LIGHT_1, I_1 = np.array([0.2, 0.8, -0.1]), 2.0
+CAM_UP = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [12, 12]}
+DIFFUSE_PLATES = {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}}
+
+
+def _column_x(col, width=16):
+    """World x on the ceiling (y = 1) under image column `col` (pixel units) of CAM_UP at `width`
+    pixels across (its right is -x)."""
+    return -0.95 * (col / width * 2 - 1) * np.tan(np.radians(35.0))
+
+
+def _lit_by_floor(x, Y, W, e_floor):
+    """One-bounce radiance (P, 3) at ceiling points x (y = 1) from the diffuse floor (y = 0,
+    RHO_FLOOR) at nodes Y with weights W and irradiance e_floor (n, 3): sum W rho_c/pi rho_f/pi
+    E cos_x cos_y / r^2, cos_x cos_y = (1 / r)^2 between the plates."""
+    out = np.empty((len(x), 3))
+    for i, xi in enumerate(x):
+        d2 = np.sum((xi - Y) ** 2, 1)
+        out[i] = np.sum((W / (d2 * d2))[:, None] * e_floor, 0)
+    return out * RHO_CEIL / np.pi * RHO_FLOOR / np.pi
+
+
+def _point_irradiance(Y, pos, inten, n=None, spot=None):
+    """I S(theta) max(n . l, 0) / r^2 (P, 3) at points Y (normals n, default +y) from a point or
+    spot light (spot = (unit direction, cutoff, beam); S: the falloff of oracles.spot_falloff)."""
+    from oracles import spot_falloff
+    dl = np.asarray(pos, float) - Y
+    r = np.linalg.norm(dl, axis=1)
+    n = np.tile([0.0, 1.0, 0.0], (len(Y), 1)) if n is None else n
+    e = inten * np.clip(np.sum(n * dl, 1), 0, None) / r ** 3
+    if spot is not None:
+        e = e * spot_falloff(-dl @ spot[0] / r, spot[1], spot[2])
+    return np.outer(e, np.ones(3))
 
 
 def _diffuse_expected(x, nodes):
     """One-bounce radiance at ceiling points x from the lit diffuse floor (Gauss-Legendre, nodes^2)."""
-    g, w = np.polynomial.legendre.leggauss(nodes)
-    u, wu = ROOM_HALF * g, ROOM_HALF * w
-    X, Z = np.meshgrid(u, u)
-    Y = np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)
-    W = np.outer(wu, wu).ravel()
-    dl = LIGHT_1 - Y
-    rl = np.linalg.norm(dl, axis=1)
-    e_floor = I_1 * dl[:, 1] / rl ** 3            # irradiance on the floor, I cos_l / r_l^2
-    out = np.empty(len(x))
-    for i, xi in enumerate(x):
-        d = xi - Y
-        r2 = np.sum(d * d, 1)
-        out[i] = np.sum(W * e_floor * (d[:, 1] ** 2 / r2) / r2)   # cos_x cos_y = (h / r)^2
-    return out[:, None] * RHO_CEIL / np.pi * RHO_FLOOR / np.pi
+    Y, W = _plate_nodes(ROOM_HALF, 0.0, 1, order=nodes)
+    return _lit_by_floor(x, Y, W, _point_irradiance(Y, LIGHT_1, I_1))
 
 
 def test_diffuse_plates_converge_like_one_over_sqrt_spp():
-    cam = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [16, 16]}
-    d = _plates(ROOM_HALF, {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}},
-                LIGHT_1, I_1, cam)
+    d = _plates(ROOM_HALF, DIFFUSE_PLATES, LIGHT_1, I_1, dict(CAM_UP, resolution=[16, 16]))
     r, gb, x, _, _ = _setup(d)
     assert np.all(gb.material == 1), "every pixel must see the ceiling"
     # The integrand is smooth (r, r_l >= 0.2): Gauss-Legendre converges to rounding, over the
@@ -358,12 +374,8 @@ def test_silhouette_pixels_average_over_their_true_coverage():
     with light may report a standard error of 0 (one camera vertex on the ceiling: no variance
     estimate, so the 100 % placeholder; the delta method alone gave 0 in 71 % of these columns'
     pixels: helper 40)."""
-    cam = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [16, 16]}
-    d = _plates(ROOM_HALF, {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}},
-                LIGHT_1, I_1, cam)
-    th = np.tan(np.radians(35.0))
-    x_at = lambda col: -0.95 * (col / 16 * 2 - 1) * th   # image column -> world x on the ceiling (right = -x)
-    xa, xb = x_at(11.58), x_at(3.44)
+    d = _plates(ROOM_HALF, DIFFUSE_PLATES, LIGHT_1, I_1, dict(CAM_UP, resolution=[16, 16]))
+    xa, xb = _column_x(11.58), _column_x(3.44)
     d["objects"][1] = _quad([xa, 1, -ROOM_HALF], [xb - xa, 0, 0], [0, 0, 2 * ROOM_HALF], "ceiling")
     r, gb, x, _, _ = _setup(d)
     assert np.allclose(r.scene.camera.right, [-1, 0, 0]) and np.allclose(r.scene.camera.forward, [0, 1, 0])
@@ -395,11 +407,8 @@ def test_pixels_on_a_crease_average_over_their_centres_face_only():
     radiance over its part of each pixel (quadrature, the silhouette test's oracle); with a 60
     degree threshold it mixed in the folded face (helper 41's M31: single pixels up to 4x on
     mesh_torus_knot)."""
-    cam = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [16, 16]}
-    d = _plates(ROOM_HALF, {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}},
-                LIGHT_1, I_1, cam)
-    th = np.tan(np.radians(35.0))
-    xe = -0.95 * (7.4 / 16 * 2 - 1) * th               # the crease under image column 7.4 (right = -x)
+    d = _plates(ROOM_HALF, DIFFUSE_PLATES, LIGHT_1, I_1, dict(CAM_UP, resolution=[16, 16]))
+    xe = _column_x(7.4)                                 # the crease under image column 7.4
     d["objects"][1] = _quad([-ROOM_HALF, 1, -ROOM_HALF], [xe + ROOM_HALF, 0, 0], [0, 0, 2 * ROOM_HALF], "ceiling")
     d["objects"].append(_quad([xe, 1, -ROOM_HALF], [0, 0, 2 * ROOM_HALF], [2, 2, 0], "ceiling"))
     r, gb, x, n, _ = _setup(d)
@@ -773,19 +782,6 @@ def test_renderer_options_choose_the_strategy(strategy, paths):
 # --------------------------------------------------------------------------- 7. lights, normals and streams the shipped scenes' tests missed
 # A mutation audit of reference.py (helper 38) found each of these broken without a failing test:
 # every earlier test scene had one light, flat shading, a spot with beam = cutoff, ...
-CAM_UP = {"position": [0, 0.05, 0], "look_at": [0, 1, 0], "up": [0, 0, -1], "fov_y_deg": 70, "resolution": [12, 12]}
-DIFFUSE_PLATES = {"floor": {"diffuse": RHO_FLOOR.tolist()}, "ceiling": {"diffuse": RHO_CEIL.tolist()}}
-
-
-def _lit_by_floor(x, Y, W, e_floor):
-    """One-bounce radiance (P, 3) at ceiling points x (y = 1) from the diffuse floor (y = 0,
-    RHO_FLOOR) at nodes Y with weights W and irradiance e_floor (n, 3): sum W rho_c/pi rho_f/pi
-    E cos_x cos_y / r^2, cos_x cos_y = (1 / r)^2 between the plates."""
-    out = np.empty((len(x), 3))
-    for i, xi in enumerate(x):
-        d2 = np.sum((xi - Y) ** 2, 1)
-        out[i] = np.sum((W / (d2 * d2))[:, None] * e_floor, 0)
-    return out * RHO_CEIL / np.pi * RHO_FLOOR / np.pi
 
 
 def _floor_bounce(p, Y, W, light, inten, mat, n_x):
@@ -805,19 +801,6 @@ def _floor_bounce(p, Y, W, light, inten, mat, n_x):
         f = ggx_brdf(up, dl / rl[:, None], -wi, mat["diffuse"], mat.get("specular", [0.0] * 3), mat.get("roughness", 1.0))
         out[i] = np.sum((W * e * np.maximum(wi @ n_x, 0.0) * -wi[:, 1] / r2)[:, None] * f, 0)
     return out
-
-
-def _point_irradiance(Y, pos, inten, n=None, spot=None):
-    """I S(theta) (n . l) / r^2 at floor points Y (shading normals n, default +y) from a point or
-    spot light (spot = (unit direction, cutoff, beam); S: the falloff of oracles.spot_falloff)."""
-    from oracles import spot_falloff
-    dl = np.asarray(pos, float) - Y
-    r = np.linalg.norm(dl, axis=1)
-    n = np.tile([0.0, 1.0, 0.0], (len(Y), 1)) if n is None else n
-    e = inten * np.clip(np.sum(n * dl, 1), 0, None) / r ** 3
-    if spot is not None:
-        e = e * spot_falloff(-dl @ spot[0] / r, spot[1], spot[2])
-    return np.outer(e, np.ones(3))
 
 
 def _check_image(dif, want, tol, z_max=4.5):
@@ -1042,9 +1025,9 @@ def test_shading_normals_at_the_camera_vertex(tmp_path, floor):
                                2, 1.0, ROOM_HALF)
     w = want(32)
     np.testing.assert_allclose(want(24), w, rtol=1e-3)
-    flat_ratio = w[:, 0].sum() / _footprint_mean(r, lambda p, v: _lit_by_floor(p, *_plate_nodes(ROOM_HALF, 0.0, 32),
-                                                 _point_irradiance(_plate_nodes(ROOM_HALF, 0.0, 32)[0], light, I_1)),
-                                                 2, 1.0, ROOM_HALF)[:, 0].sum()
+    Y, W = _plate_nodes(ROOM_HALF, 0.0, 32)
+    flat = _footprint_mean(r, lambda p, v: _lit_by_floor(p, Y, W, _point_irradiance(Y, light, I_1)), 2, 1.0, ROOM_HALF)
+    flat_ratio = w[:, 0].sum() / flat[:, 0].sum()
     if floor == "diffuse":
         assert flat_ratio > 1.07, flat_ratio             # the shading normal matters here (1.094)
     # glossy: light tracing takes most of the floor's lobe; with the geometric normal at x in
